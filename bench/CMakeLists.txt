@@ -1,0 +1,1 @@
+# Benchmarks (not tests): bench/README in docs/benchmarks.md.

@@ -1,0 +1,114 @@
+// ccmpd command line: run / validate a spec (and the service commands registered by server/).
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "output.hpp"
+#include "run.hpp"
+#include "spec.hpp"
+
+namespace {
+
+using namespace ccmpd;
+
+constexpr int exit_ok = 0;
+constexpr int exit_failed = 1;
+constexpr int exit_invalid = 2;
+constexpr int exit_resource = 3;
+
+/// Progress lines on stderr, at most a few a second.
+class StderrProgress final : public Progress {
+ public:
+  explicit StderrProgress(bool quiet) : quiet_(quiet) {}
+  void report(double fraction, std::string_view stage) override {
+    if (quiet_) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (stage == last_stage_ && now - last_ < std::chrono::milliseconds(250) && fraction < 1.0) return;
+    last_ = now;
+    last_stage_ = std::string(stage);
+    std::fprintf(stderr, "[%3.0f%%] %.*s\n", 100.0 * fraction, static_cast<int>(stage.size()), stage.data());
+  }
+
+ private:
+  bool quiet_;
+  std::string last_stage_;
+  std::chrono::steady_clock::time_point last_{};
+};
+
+int report_errors(const std::vector<Error>& errors, const std::string& what) {
+  for (const auto& e : errors) {
+    std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(spec)" : e.pointer.c_str(), e.reason.c_str());
+  }
+  if (errors.empty()) return exit_failed;
+  switch (errors.front().kind) {
+    case ErrorKind::invalid_spec: return exit_invalid;
+    case ErrorKind::resource: return exit_resource;
+    default: return exit_failed;
+  }
+}
+
+Outcome<Spec> load_spec(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return Error{"", "cannot read spec file '" + path + "'"};
+  std::stringstream buf;
+  buf << in.rdbuf();
+  return parse_spec_text(buf.str());
+}
+
+int cmd_validate(const std::string& path) {
+  auto spec = load_spec(path);
+  if (!spec) return report_errors(spec.errors(), "invalid spec " + path);
+  std::fprintf(stderr, "ccmpd: %s is a valid %s spec (horizon %.6g, m %.6g, sha256 %s)\n", path.c_str(),
+               spec->scene.c_str(), spec->horizon, spec->m, spec_hash(*spec).c_str());
+  return exit_ok;
+}
+
+int cmd_run(const std::string& path, const std::string& out_dir, bool quiet) {
+  auto spec = load_spec(path);
+  if (!spec) return report_errors(spec.errors(), "invalid spec " + path);
+  StderrProgress progress(quiet);
+  auto result = run(*spec, progress);
+  if (!result) return report_errors(result.errors(), "run failed");
+  for (const auto& w : result->warnings) std::fprintf(stderr, "ccmpd: warning: %s\n", w.c_str());
+  if (!out_dir.empty()) {
+    cli::RealDisk disk;
+    auto written = cli::write_outputs(disk, out_dir, *result, *spec);
+    if (!written) return report_errors(written.errors(), "cannot write results");
+  }
+  std::cout << to_json(*result, *spec).dump(2) << std::endl;
+  return exit_ok;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "ccmpd: coupled classical-continuum / peridynamic (CCM-PD) mechanics and its overall-equilibrium check\n"
+      "(Ongaro et al., CMAME 2021). Exit codes: 0 ok, 1 run failed, 2 invalid spec, 3 refused (resources)."};
+  app.set_version_flag("--version", std::string(ccmpd::code_version()));
+  app.require_subcommand(1);
+
+  std::string spec_path, out_dir;
+  bool quiet = false;
+  auto* run_cmd = app.add_subcommand("run", "Run one spec; prints the result JSON on stdout, progress on stderr");
+  run_cmd->add_option("spec", spec_path, "spec file (JSON)")->required();
+  run_cmd->add_option("--out", out_dir, "also write result.json, spec.resolved.json and reactions.csv into DIR");
+  run_cmd->add_flag("-q,--quiet", quiet, "no progress lines");
+
+  std::string validate_path;
+  auto* validate_cmd = app.add_subcommand("validate", "Check a spec (schema and semantic rules) without running it");
+  validate_cmd->add_option("spec", validate_path, "spec file (JSON)")->required();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  if (*run_cmd) return cmd_run(spec_path, out_dir, quiet);
+  if (*validate_cmd) return cmd_validate(validate_path);
+  return exit_failed;
+}

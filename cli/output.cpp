@@ -1,0 +1,72 @@
+#include "output.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+namespace ccmpd::cli {
+
+bool RealDisk::write_file(const std::string& path, const std::string& text, std::string& err) {
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) { err = "cannot create " + tmp; return false; }
+  std::size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t w = ::write(fd, text.data() + done, text.size() - done);
+    if (w <= 0) { ::close(fd); ::unlink(tmp.c_str()); err = "cannot write " + tmp; return false; }
+    done += static_cast<std::size_t>(w);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) { ::unlink(tmp.c_str()); err = "cannot flush " + tmp; return false; }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) { ::unlink(tmp.c_str()); err = "cannot rename to " + path; return false; }
+  return true;
+}
+
+bool RealDisk::make_dirs(const std::string& path, std::string& err) {
+  std::error_code ec;
+  std::filesystem::create_directories(path, ec);
+  if (ec) { err = "cannot create directory " + path + ": " + ec.message(); return false; }
+  return true;
+}
+
+std::string reactions_csv(const Result& result, int dim) {
+  std::ostringstream out;
+  out.precision(17);
+  const char* axes[] = {"x", "y", "z"};
+  const char* forces[] = {"F_x", "F_y", "F_z"};
+  out << "node";
+  for (int k = 0; k < dim; ++k) out << ',' << axes[k];
+  out << ",kind";
+  for (int k = 0; k < dim; ++k) out << ',' << (dim == 1 ? "F" : forces[k]);
+  out << '\n';
+  const auto d = static_cast<std::size_t>(dim);
+  const std::size_t n = result.node_kind.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    out << i;
+    for (std::size_t k = 0; k < d; ++k) out << ',' << result.coordinates[i * d + k];
+    out << ',' << (result.node_kind[i] == 1 ? "PD" : "FEM");
+    for (std::size_t k = 0; k < d; ++k) out << ',' << result.reactions[i * d + k];
+    out << '\n';
+  }
+  return out.str();
+}
+
+Outcome<bool> write_outputs(Disk& disk, const std::string& dir, const Result& result, const Spec& spec) {
+  std::string err;
+  if (!disk.make_dirs(dir, err)) return Error{"", err, ErrorKind::io};
+  nlohmann::json resolved;
+  resolved["spec"] = spec.doc;
+  resolved["spec_sha256"] = spec_hash(spec);
+  resolved["code_version"] = code_version();
+  const auto doc = to_json(result, spec);
+  if (!disk.write_file(dir + "/spec.resolved.json", resolved.dump(2) + "\n", err)) return Error{"", err, ErrorKind::io};
+  if (!result.node_kind.empty() && !disk.write_file(dir + "/reactions.csv", reactions_csv(result, spec.dim), err))
+    return Error{"", err, ErrorKind::io};
+  // result.json last: its presence marks a complete output directory.
+  if (!disk.write_file(dir + "/result.json", doc.dump(2) + "\n", err)) return Error{"", err, ErrorKind::io};
+  return true;
+}
+
+}  // namespace ccmpd::cli

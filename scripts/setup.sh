@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Installs every Debian package ccmpd needs (Debian 12). Idempotent; run as root or with sudo.
+set -euo pipefail
+PKGS=(
+  g++ cmake ninja-build pkg-config git
+  libeigen3-dev libsuitesparse-dev libopenblas-dev libmetis-dev
+  libhdf5-dev nlohmann-json3-dev libcpp-httplib-dev libsqlite3-dev sqlite3
+  libvalijson-dev libmuparser-dev libcli11-dev libssl-dev
+  libgtest-dev libgmock-dev
+  curl python3
+)
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+  echo "setup: installing ${missing[*]}" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update
+  $SUDO apt-get install -y --no-install-recommends "${missing[@]}"
+else
+  echo "setup: all Debian packages present" >&2
+fi

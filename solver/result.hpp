@@ -1,0 +1,66 @@
+#pragma once
+// What a run returns. `to_json` gives the document `ccmpd run` prints (keys per shared/contract.md).
+#include <nlohmann/json.hpp>
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "spec.hpp"
+
+namespace ccmpd {
+
+/// One straight CCM-PD interface (a point in 1D, a segment in 2D).
+struct InterfaceReport {
+  double position = 0.0;                 // coordinate of the interface along its normal axis
+  std::vector<double> normal;            // unit normal, outward from the PD region
+  std::vector<double> extent;            // 2D: [from, to] along the interface
+  std::optional<double> tau_num;         // 1D: (B.15)
+  std::optional<double> t_num;           // 1D: (80)
+  std::optional<double> F_analytical;    // 1D: this interface's term of (38)
+  nlohmann::json extra = nlohmann::json::object();  // scene-specific additions
+};
+
+struct Timings {
+  double assemble_s = 0.0;  // building the operator (or, matrix-free, evaluating K u)
+  double total_s = 0.0;
+  nlohmann::json more = nlohmann::json::object();  // further named phases, in seconds
+};
+
+struct Result {
+  std::string scene;
+  std::size_t nodes = 0;
+  std::size_t pd_nodes = 0;
+  double horizon = 0.0;
+  double m = 0.0;
+  double dx = 0.0;
+  std::vector<double> sum_F;
+  std::vector<double> sum_abs_F;
+  std::vector<double> e_r;
+  std::optional<std::vector<double>> F_analytical;
+  std::optional<double> gamma;
+  std::vector<InterfaceReport> interfaces;
+  std::vector<std::string> warnings;
+  Timings timings;
+  nlohmann::json history = nlohmann::json::array();  // per-step records (crack scenes)
+  nlohmann::json extra = nlohmann::json::object();   // scene-specific keys, merged at top level
+
+  // Not printed: node data for files written with --out.
+  std::vector<double> coordinates;  // dim values per node
+  std::vector<double> reactions;    // dim values per node, F = K u
+  std::vector<int> node_kind;       // 0 FEM, 1 PD
+};
+
+/// The result document: the contract's keys plus the resolved spec, its SHA-256 and the code version.
+nlohmann::json to_json(const Result& result, const Spec& spec);
+
+/// e_r = |sum F| / sum |F| per component (79), (86); 0 where every F vanishes.
+std::vector<double> out_of_balance(const std::vector<double>& sum_F, const std::vector<double>& sum_abs_F);
+
+/// Fills sum_F, sum_abs_F and e_r from the per-node reactions (dim values per node).
+void summarise_reactions(Result& result, int dim);
+
+/// True when every number in the document is finite (no NaN or inf may reach a result).
+bool all_finite(const nlohmann::json& doc);
+
+}  // namespace ccmpd

@@ -1,0 +1,27 @@
+#include "run.hpp"
+
+#include <exception>
+#include <new>
+
+#include "scenes.hpp"
+
+namespace ccmpd {
+
+Outcome<Result> run(const Spec& spec, Progress& progress) {
+  const Scene* scene = find_scene(spec.scene);
+  if (scene == nullptr) return Error{"/scene", "unknown scene '" + spec.scene + "'"};
+  if (scene->run == nullptr) return Error{"/scene", "scene '" + spec.scene + "' is not available in this build"};
+  try {
+    auto out = scene->run(spec, progress);
+    if (out && !all_finite(to_json(*out, spec))) {
+      return Error{"", "the run produced a non-finite number (NaN or inf); no result is reported", ErrorKind::numerical};
+    }
+    return out;
+  } catch (const std::bad_alloc&) {
+    return Error{"", "out of memory", ErrorKind::resource};
+  } catch (const std::exception& e) {
+    return Error{"", std::string("internal error: ") + e.what(), ErrorKind::internal};
+  }
+}
+
+}  // namespace ccmpd

@@ -1,0 +1,20 @@
+#include "scenes.hpp"
+
+#include "bar1d.hpp"
+
+namespace ccmpd {
+
+const std::vector<Scene>& all_scenes() {
+  static const std::vector<Scene> table = {
+      {"bar1d", 1, &bar1d::check, &bar1d::run},
+  };
+  return table;
+}
+
+const Scene* find_scene(std::string_view name) {
+  for (const auto& s : all_scenes())
+    if (name == s.name) return &s;
+  return nullptr;
+}
+
+}  // namespace ccmpd

@@ -1,0 +1,257 @@
+#include "spec.hpp"
+
+#include <openssl/evp.h>
+#include <valijson/adapters/nlohmann_json_adapter.hpp>
+#include <valijson/schema.hpp>
+#include <valijson/schema_parser.hpp>
+#include <valijson/validator.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include "ccmpd_generated.hpp"
+#include "expression.hpp"
+#include "scenes.hpp"
+
+namespace ccmpd {
+
+using nlohmann::json;
+
+const char* code_version() { return generated::code_version; }
+
+const json& spec_schema() {
+  static const json schema = json::parse(generated::spec_schema);  // immutable after first use
+  return schema;
+}
+
+namespace {
+
+// valijson reports locations as {"<root>", "[grid]", "[dx]", "[0]"}; turn them into a JSON Pointer.
+std::string to_pointer(const std::vector<std::string>& context) {
+  std::string ptr;
+  for (const auto& part : context) {
+    if (part == "<root>") continue;
+    std::string token = part;
+    if (token.size() >= 2 && token.front() == '[' && token.back() == ']') token = token.substr(1, token.size() - 2);
+    if (token.size() >= 2 && token.front() == '"' && token.back() == '"') token = token.substr(1, token.size() - 2);
+    std::string escaped;
+    for (char ch : token) {
+      if (ch == '~') escaped += "~0";
+      else if (ch == '/') escaped += "~1";
+      else escaped += ch;
+    }
+    ptr += "/" + escaped;
+  }
+  return ptr;
+}
+
+const valijson::Schema& compiled_schema() {
+  static const std::unique_ptr<valijson::Schema> schema = [] {
+    auto s = std::make_unique<valijson::Schema>();
+    valijson::SchemaParser parser(valijson::SchemaParser::kDraft7);
+    valijson::adapters::NlohmannJsonAdapter adapter(spec_schema());
+    parser.populateSchema(adapter, *s);
+    return s;
+  }();
+  return *schema;
+}
+
+// Adds the key a required-property message names, so that "/grid/dx" is reported, not "/grid".
+std::string refine_pointer(const std::string& pointer, const std::string& description) {
+  const std::string marker = "Missing required property '";
+  auto pos = description.find(marker);
+  if (pos == std::string::npos) return pointer;
+  auto start = pos + marker.size();
+  auto end = description.find('\'', start);
+  if (end == std::string::npos) return pointer;
+  return pointer + "/" + description.substr(start, end - start);
+}
+
+}  // namespace
+
+std::vector<Error> schema_errors(const json& doc) {
+  valijson::Validator validator(valijson::Validator::kStrongTypes);
+  valijson::ValidationResults results;
+  valijson::adapters::NlohmannJsonAdapter adapter(doc);
+  std::vector<Error> errors;
+  if (validator.validate(compiled_schema(), adapter, &results)) return errors;
+  valijson::ValidationResults::Error e;
+  std::vector<Error> all;
+  while (results.popError(e)) {
+    all.push_back({refine_pointer(to_pointer(e.context), e.description), e.description});
+  }
+  // valijson reports an error and then each enclosing schema that failed because of it: keep the
+  // deepest location of each chain, drop the "failed to validate against ... schema" wrappers.
+  for (const auto& err : all) {
+    bool wrapper = err.reason.find("Failed to validate against") != std::string::npos ||
+                   err.reason.find("failed to validate") != std::string::npos;
+    if (wrapper) continue;
+    bool duplicate = false;
+    for (const auto& kept : errors) duplicate = duplicate || (kept.pointer == err.pointer && kept.reason == err.reason);
+    if (!duplicate) errors.push_back(err);
+  }
+  if (errors.empty() && !all.empty()) errors.push_back(all.front());
+  return errors;
+}
+
+std::string canonical_dump(const json& doc) {
+  // nlohmann::json keeps object keys sorted (std::map) and prints doubles in shortest round-trip form.
+  return doc.dump();
+}
+
+std::string sha256_hex(const std::string& bytes) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  EVP_Digest(bytes.data(), bytes.size(), digest, &len, EVP_sha256(), nullptr);
+  std::string hex;
+  char buf[3];
+  for (unsigned int i = 0; i < len; ++i) {
+    std::snprintf(buf, sizeof buf, "%02x", digest[i]);
+    hex += buf;
+  }
+  return hex;
+}
+
+std::string spec_hash(const Spec& spec) { return sha256_hex(canonical_dump(spec.doc)); }
+
+namespace {
+
+std::vector<double> numbers(const json& array) {
+  std::vector<double> out;
+  for (const auto& v : array) out.push_back(v.get<double>());
+  return out;
+}
+
+// Rules every scene shares: dimensions agree, exactly one of horizon and m, the expressions parse.
+void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
+  const json& d = spec.doc;
+  spec.dim = scene.dim;
+  const json& grid = d["grid"];
+  if (scene.dim == 1) {
+    if (grid.contains("length")) spec.size = {grid["length"].get<double>()};
+    if (grid.contains("size")) errors.push_back({"/grid/size", "a 1D scene takes grid.length, not grid.size"});
+  } else {
+    if (grid.contains("length")) errors.push_back({"/grid/length", "a " + std::to_string(scene.dim) + "D scene takes grid.size, not grid.length"});
+    if (grid.contains("size")) {
+      spec.size = numbers(grid["size"]);
+      if (static_cast<int>(spec.size.size()) != scene.dim)
+        errors.push_back({"/grid/size", "must have " + std::to_string(scene.dim) + " entries for scene " + spec.scene});
+    }
+  }
+  spec.dx = grid["dx"].get<double>();
+
+  const bool has_h = d.contains("horizon"), has_m = d.contains("m");
+  if (has_h == has_m) {
+    errors.push_back({has_h ? "/m" : "/horizon", has_h ? "give exactly one of horizon and m, not both"
+                                                        : "give exactly one of horizon and m (neither is given)"});
+  } else if (has_h) {
+    spec.horizon = d["horizon"].get<double>();
+    spec.m = spec.horizon / spec.dx;
+  } else {
+    spec.m = d["m"].get<double>();
+    spec.horizon = spec.m * spec.dx;
+  }
+  if ((has_h != has_m) && spec.m < 1.0 - 1e-9) {
+    errors.push_back({has_h ? "/horizon" : "/m", "m = horizon/dx = " + std::to_string(spec.m) + " must be at least 1"});
+  }
+  for (std::size_t k = 0; k < spec.size.size(); ++k) {
+    if (spec.dx > spec.size[k]) {
+      errors.push_back({"/grid/dx", "larger than the domain along axis " + std::to_string(k)});
+    }
+  }
+
+  const json& mat = d["material"];
+  spec.material.E = mat["E"].get<double>();
+  spec.material.nu = mat.value("nu", 0.0);
+  spec.material.thickness = mat.value("thickness", 1.0);
+
+  const json& pdm = d.contains("pd_model") ? d["pd_model"] : json::object();
+  spec.pd_model.type = pdm.value("type", std::string("bond_based")) == "state_based" ? PdModelType::state_based
+                                                                                     : PdModelType::bond_based;
+  spec.pd_model.alpha = pdm.value("alpha", scene.dim == 1 ? 1.0 : 3.0);
+  if (pdm.contains("gamma") && pdm["gamma"].is_number()) spec.pd_model.gamma = pdm["gamma"].get<double>();
+  const double alpha_limit = scene.dim == 1 ? 3.0 : (scene.dim == 2 ? 6.0 : 7.0);
+  if (spec.pd_model.alpha >= alpha_limit) {
+    errors.push_back({"/pd_model/alpha", "must be below " + std::to_string(static_cast<int>(alpha_limit)) +
+                                             " in " + std::to_string(scene.dim) + "D (the micromodulus constant (A.12)/(A.31) diverges)"});
+  }
+
+  if (d.contains("pd_region")) {
+    spec.pd_min = numbers(d["pd_region"]["min"]);
+    spec.pd_max = numbers(d["pd_region"]["max"]);
+    for (const char* key : {"min", "max"}) {
+      const auto& v = std::string(key) == "min" ? spec.pd_min : spec.pd_max;
+      if (static_cast<int>(v.size()) != scene.dim)
+        errors.push_back({std::string("/pd_region/") + key, "must have " + std::to_string(scene.dim) + " entries for scene " + spec.scene});
+    }
+  }
+
+  if (d.contains("displacement")) {
+    const json& disp = d["displacement"];
+    for (const auto& e : disp["u"]) spec.displacement.u.push_back(e.get<std::string>());
+    if (disp.contains("params"))
+      for (const auto& [k, v] : disp["params"].items()) spec.displacement.params[k] = v.get<double>();
+    if (static_cast<int>(spec.displacement.u.size()) != scene.dim) {
+      errors.push_back({"/displacement/u", "needs one expression per component: " + std::to_string(scene.dim) + " for scene " + spec.scene});
+    } else {
+      auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
+      if (!field) errors.insert(errors.end(), field.errors().begin(), field.errors().end());
+    }
+  }
+}
+
+// 3 and 3.0 are the same number: store every number as a double so that equal specs hash equal.
+void normalise_numbers(json& d) {
+  if (d.is_number_integer() || d.is_number_unsigned()) {
+    d = d.get<double>();
+  } else if (d.is_object() || d.is_array()) {
+    for (auto& v : d) normalise_numbers(v);
+  }
+}
+
+// Fills in the defaults so that the stored spec says everything the run used.
+void resolve_defaults(json& d, int dim) {
+  normalise_numbers(d);
+  if (!d.contains("pd_model")) d["pd_model"] = json::object();
+  json& pdm = d["pd_model"];
+  if (!pdm.contains("type")) pdm["type"] = "bond_based";
+  if (!pdm.contains("alpha")) pdm["alpha"] = dim == 1 ? 1.0 : 3.0;
+  if (dim == 2 && pdm["type"] == "bond_based" && !pdm.contains("gamma")) pdm["gamma"] = "auto";
+  if (dim >= 2 && !d["material"].contains("thickness")) d["material"]["thickness"] = 1.0;
+  if (d.contains("displacement") && !d["displacement"].contains("params")) d["displacement"]["params"] = json::object();
+}
+
+}  // namespace
+
+Outcome<Spec> parse_spec(const json& doc) {
+  if (!doc.is_object()) return Error{"", "the spec must be a JSON object"};
+  auto errors = schema_errors(doc);
+  if (!errors.empty()) return errors;
+
+  Spec spec;
+  spec.scene = doc["scene"].get<std::string>();
+  const Scene* scene = find_scene(spec.scene);
+  if (scene == nullptr) return Error{"/scene", "unknown scene '" + spec.scene + "'"};
+  spec.doc = doc;
+  resolve_defaults(spec.doc, scene->dim);
+  check_common(spec, *scene, errors);
+  if (!errors.empty()) return errors;
+  if (scene->check != nullptr) {
+    auto more = scene->check(spec);
+    if (!more.empty()) return more;
+  }
+  return spec;
+}
+
+Outcome<Spec> parse_spec_text(const std::string& text) {
+  json doc;
+  try {
+    doc = json::parse(text);
+  } catch (const json::parse_error& e) {
+    return Error{"", std::string("not valid JSON: ") + e.what()};
+  }
+  return parse_spec(doc);
+}
+
+}  // namespace ccmpd
