@@ -1,1 +1,6 @@
-# Benchmarks (not tests): bench/README in docs/benchmarks.md.
+# Benchmarks (not tests). Results are recorded in docs/benchmarks.md.
+add_executable(ccmpd_bench_1d bench_operator_1d.cpp)
+target_link_libraries(ccmpd_bench_1d PRIVATE ccmpd_solver)
+add_executable(ccmpd_bench_plate2d bench_plate2d.cpp)
+target_link_libraries(ccmpd_bench_plate2d PRIVATE ccmpd_solver)
+target_compile_definitions(ccmpd_bench_plate2d PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

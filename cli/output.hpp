@@ -29,4 +29,7 @@ Outcome<bool> write_outputs(Disk& disk, const std::string& dir, const Result& re
 /// The reactions as CSV: node, coordinates, kind (FEM/PD), F components.
 std::string reactions_csv(const Result& result, int dim);
 
+/// The per-node out-of-balance map (nodes with a non-zero share of sum F only), when the scene has one.
+std::string out_of_balance_csv(const Result& result, int dim);
+
 }  // namespace ccmpd::cli

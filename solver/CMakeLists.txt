@@ -8,6 +8,8 @@ add_library(ccmpd_solver STATIC
   run.cpp
   scenes.cpp
   bar1d.cpp
+  partial_area.cpp
+  plate2d.cpp
 )
 target_include_directories(ccmpd_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_solver PUBLIC nlohmann_json::nlohmann_json Eigen3::Eigen

@@ -16,29 +16,30 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-// Calls sink(col, value) for every entry of row i of the coupled stiffness. Row-oriented so that
-// matrix-free products and CSR assembly share one loop and rows never conflict.
+// Calls sink(col, value) for every entry of row i of the coupled stiffness, columns ascending.
+// Row-oriented so that matrix-free products and CSR assembly share one loop and rows never conflict.
 template <class Sink>
 void visit_row(const Model& model, std::size_t i, Sink&& sink) {
   const std::size_t n = model.nodes();
-  const double dx = model.grid.dx;
   if (fem_term_enters_row(model.kind[i])) {
     // Two-node bar elements (i-1, i) and (i, i+1); each acts only on its FEM end nodes.
-    const auto k = bar_element_stiffness(model.E, model.A, dx);
-    if (i > 0) { sink(i, k[3]); sink(i - 1, k[2]); }
-    if (i + 1 < n) { sink(i, k[0]); sink(i + 1, k[1]); }
-  }
-  if (pd_term_enters_row(model.kind[i])) {
-    // Bond-based PD row: F_i = sum_j c(|xi|) (u_i - u_j) dx_j^(i) dx A^2, family FEM or PD.
-    const double Vi = dx * model.A;
+    const auto k = bar_element_stiffness(model.E, model.A, model.grid.dx);
     double diagonal = 0.0;
-    for (std::size_t s = 1; s <= model.reach; ++s) {
-      const double r = static_cast<double>(s) * dx;
-      const double w = micromodulus_at(model.c, model.alpha, r) * partial_length(r, dx, model.delta) * model.A * Vi;
-      if (i >= s) { sink(i - s, -w); diagonal += w; }
-      if (i + s < n) { sink(i + s, -w); diagonal += w; }
-    }
+    if (i > 0) { sink(i - 1, k[2]); diagonal += k[3]; }
+    if (i + 1 < n) diagonal += k[0];
     sink(i, diagonal);
+    if (i + 1 < n) sink(i + 1, k[1]);
+  } else if (pd_term_enters_row(model.kind[i])) {
+    // Bond-based PD row: F_i = sum_j c(|xi|) (u_i - u_j) dx_j^(i) dx A^2, family FEM or PD; every
+    // node shares the stencil bond_weight, clipped at the bar ends.
+    double diagonal = 0.0;
+    for (std::size_t s = std::min(model.reach, i); s >= 1; --s) {
+      sink(i - s, -model.bond_weight[s]);
+      diagonal += model.bond_weight[s];
+    }
+    for (std::size_t s = 1; s <= model.reach && i + s < n; ++s) diagonal += model.bond_weight[s];
+    sink(i, diagonal);
+    for (std::size_t s = 1; s <= model.reach && i + s < n; ++s) sink(i + s, -model.bond_weight[s]);
   }
 }
 
@@ -53,6 +54,11 @@ Model Model::from_spec(const Spec& spec) {
   m.alpha = spec.pd_model.alpha;
   m.c = micromodulus_1d(m.E, m.delta, m.alpha);
   while (partial_length(static_cast<double>(m.reach + 1) * m.grid.dx, m.grid.dx, m.delta) > 1e-12 * m.grid.dx) ++m.reach;
+  m.bond_weight.assign(m.reach + 1, 0.0);
+  for (std::size_t s = 1; s <= m.reach; ++s) {
+    const double r = static_cast<double>(s) * m.grid.dx;
+    m.bond_weight[s] = micromodulus_at(m.c, m.alpha, r) * partial_length(r, m.grid.dx, m.delta) * m.grid.dx * m.A * m.A;
+  }
   return m;
 }
 
@@ -67,22 +73,28 @@ std::vector<double> apply_stiffness(const Model& model, const std::vector<double
 }
 
 Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& model) {
-  const auto n = static_cast<Eigen::Index>(model.nodes());
-  Eigen::SparseMatrix<double, Eigen::RowMajor> K(n, n);
-  K.reserve(Eigen::VectorXi::Constant(n, static_cast<int>(2 * model.reach + 3)));
-  std::vector<std::pair<std::size_t, double>> row;
-  for (std::size_t i = 0; i < model.nodes(); ++i) {
-    row.clear();
-    visit_row(model, i, [&](std::size_t j, double v) { row.emplace_back(j, v); });
-    std::sort(row.begin(), row.end());
-    for (std::size_t k = 0; k < row.size();) {
-      double v = 0.0;
-      const std::size_t j = row[k].first;
-      for (; k < row.size() && row[k].first == j; ++k) v += row[k].second;
-      K.insert(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = v;
-    }
+  // CSR written row by row into the matrix's own arrays (no triplets): one pass counts, one fills.
+  // The visitor gives each row's columns in ascending order.
+  const std::size_t n = model.nodes();
+  const auto N = static_cast<Eigen::Index>(n);
+  Eigen::SparseMatrix<double, Eigen::RowMajor> K(N, N);
+  auto* outer = K.outerIndexPtr();
+  outer[0] = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    int count = 0;
+    visit_row(model, i, [&](std::size_t, double) { ++count; });
+    outer[i + 1] = outer[i] + count;
   }
-  K.makeCompressed();
+  K.resizeNonZeros(outer[n]);
+  auto* inner = K.innerIndexPtr();
+  auto* values = K.valuePtr();
+  for (std::size_t i = 0; i < n; ++i) {
+    auto pos = static_cast<std::size_t>(outer[i]);
+    visit_row(model, i, [&](std::size_t j, double v) {
+      inner[pos] = static_cast<int>(j);
+      values[pos++] = v;
+    });
+  }
   return K;
 }
 
@@ -118,8 +130,8 @@ std::vector<Error> check(const Spec& spec) {
   const double L = spec.size[0], lo = spec.pd_min[0], hi = spec.pd_max[0], delta = spec.horizon;
   const double tol = 1e-9 * spec.dx;
   if (lo > hi) errors.push_back({"/pd_region/max", "must not be below pd_region.min"});
-  if (lo < -tol || lo > L + tol) errors.push_back({"/pd_region/min/0", "lies outside the grid [0, " + std::to_string(L) + "]"});
-  if (hi < -tol || hi > L + tol) errors.push_back({"/pd_region/max/0", "lies outside the grid [0, " + std::to_string(L) + "]"});
+  if (lo < -tol || lo > L + tol) errors.push_back({"/pd_region/min/0", "lies outside the grid [0, " + format_number(L) + "]"});
+  if (hi < -tol || hi > L + tol) errors.push_back({"/pd_region/max/0", "lies outside the grid [0, " + format_number(L) + "]"});
   if (!errors.empty()) return errors;
   if (hi - lo < delta - tol)
     errors.push_back({"/pd_region", "the PD region must be at least one horizon long (section 3.1: x_IR - x_IL >= delta)"});

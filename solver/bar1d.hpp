@@ -21,6 +21,7 @@ struct Model {
   double alpha = 1.0;
   double c = 0.0;  // micromodulus constant (A.12)
   std::size_t reach = 0;  // neighbours on each side whose cells meet the horizon
+  std::vector<double> bond_weight;  // [s]: c(s dx) dx_j^(i) dx A^2 for the neighbour s away (one stencil)
 
   static Model from_spec(const Spec& spec);
   std::size_t nodes() const { return grid.n[0]; }

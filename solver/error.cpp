@@ -1,5 +1,7 @@
 #include "error.hpp"
 
+#include <cstdio>
+
 namespace ccmpd {
 
 const char* kind_name(ErrorKind kind) {
@@ -12,6 +14,12 @@ const char* kind_name(ErrorKind kind) {
     case ErrorKind::internal: return "internal";
   }
   return "internal";
+}
+
+std::string format_number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
 }
 
 std::string format_errors(const std::vector<Error>& errors) {

@@ -27,6 +27,9 @@ struct Error {
 std::string format_errors(const std::vector<Error>& errors);
 const char* kind_name(ErrorKind kind);
 
+/// A number for messages: shortest form with up to 10 significant digits (30, not 30.000000).
+std::string format_number(double v);
+
 /// Either a value or a non-empty list of errors.
 template <class T>
 class Outcome {

@@ -48,6 +48,7 @@ struct Result {
   // Not printed: node data for files written with --out.
   std::vector<double> coordinates;  // dim values per node
   std::vector<double> reactions;    // dim values per node, F = K u
+  std::vector<double> node_out_of_balance;  // dim values per node: share of sum F (plate2d); may be empty
   std::vector<int> node_kind;       // 0 FEM, 1 PD
 };
 

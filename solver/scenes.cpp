@@ -1,12 +1,14 @@
 #include "scenes.hpp"
 
 #include "bar1d.hpp"
+#include "plate2d.hpp"
 
 namespace ccmpd {
 
 const std::vector<Scene>& all_scenes() {
   static const std::vector<Scene> table = {
       {"bar1d", 1, &bar1d::check, &bar1d::run},
+      {"plate2d", 2, &plate2d::check, &plate2d::run},
   };
   return table;
 }

@@ -59,8 +59,12 @@ const valijson::Schema& compiled_schema() {
 
 // Adds the key a required-property message names, so that "/grid/dx" is reported, not "/grid".
 std::string refine_pointer(const std::string& pointer, const std::string& description) {
-  const std::string marker = "Missing required property '";
+  std::string marker = "Missing required property '";
   auto pos = description.find(marker);
+  if (pos == std::string::npos) {
+    marker = "'properties' or 'additionalProperties' constraints: '";
+    pos = description.find(marker);
+  }
   if (pos == std::string::npos) return pointer;
   auto start = pos + marker.size();
   auto end = description.find('\'', start);
@@ -79,7 +83,9 @@ std::vector<Error> schema_errors(const json& doc) {
   valijson::ValidationResults::Error e;
   std::vector<Error> all;
   while (results.popError(e)) {
-    all.push_back({refine_pointer(to_pointer(e.context), e.description), e.description});
+    std::string reason = e.description;
+    if (reason.find("additionalProperties' constraints") != std::string::npos) reason = "unknown key (not in the spec schema)";
+    all.push_back({refine_pointer(to_pointer(e.context), e.description), reason});
   }
   // valijson reports an error and then each enclosing schema that failed because of it: keep the
   // deepest location of each chain, drop the "failed to validate against ... schema" wrappers.
@@ -153,7 +159,7 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
     spec.horizon = spec.m * spec.dx;
   }
   if ((has_h != has_m) && spec.m < 1.0 - 1e-9) {
-    errors.push_back({has_h ? "/horizon" : "/m", "m = horizon/dx = " + std::to_string(spec.m) + " must be at least 1"});
+    errors.push_back({has_h ? "/horizon" : "/m", "m = horizon/dx = " + format_number(spec.m) + " must be at least 1"});
   }
   for (std::size_t k = 0; k < spec.size.size(); ++k) {
     if (spec.dx > spec.size[k]) {

@@ -10,6 +10,7 @@ add_executable(ccmpd_tests
 )
 target_link_libraries(ccmpd_tests PRIVATE ccmpd_solver ccmpd_cli_output GTest::gtest_main)
 target_compile_definitions(ccmpd_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+target_include_directories(ccmpd_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(ccmpd_tests DISCOVERY_TIMEOUT 60)
 
 # Command-line tests: every spec in jobs/ runs, every bad spec exits 2 naming its pointer.

@@ -1,0 +1,58 @@
+#pragma once
+// Helpers shared by the test tiers: load a spec from jobs/, run it, read numbers back.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "run.hpp"
+#include "spec.hpp"
+
+namespace ccmpd::testing {
+
+inline std::string source_path(const std::string& relative) { return std::string(CCMPD_SOURCE_DIR) + "/" + relative; }
+
+inline nlohmann::json load_json(const std::string& relative) {
+  std::ifstream in(source_path(relative));
+  EXPECT_TRUE(in.good()) << "cannot open " << relative;
+  std::stringstream buf;
+  buf << in.rdbuf();
+  return nlohmann::json::parse(buf.str());
+}
+
+inline Spec parse_or_fail(const nlohmann::json& doc) {
+  auto spec = parse_spec(doc);
+  if (!spec) {
+    ADD_FAILURE() << "spec rejected: " << format_errors(spec.errors());
+    throw std::runtime_error("invalid spec in test");
+  }
+  return *spec;
+}
+
+inline Result run_or_fail(const Spec& spec) {
+  NullProgress progress;
+  auto result = run(spec, progress);
+  if (!result) {
+    ADD_FAILURE() << "run failed: " << format_errors(result.errors());
+    throw std::runtime_error("run failed in test");
+  }
+  return *result;
+}
+
+inline Result run_job(const std::string& relative) { return run_or_fail(parse_or_fail(load_json(relative))); }
+
+/// Rounds to `digits` significant digits, as the paper prints its tables.
+inline double round_sig(double v, int digits) {
+  if (v == 0.0) return 0.0;
+  std::ostringstream s;
+  s.precision(digits - 1);
+  s << std::scientific << v;
+  return std::stod(s.str());
+}
+
+}  // namespace ccmpd::testing
+
+/// Asserts that `actual` prints as `printed` to the paper's number of significant digits.
+#define EXPECT_PRINTS_AS(actual, printed, digits) \
+  EXPECT_DOUBLE_EQ(::ccmpd::testing::round_sig((actual), (digits)), (printed)) << "actual value " << (actual)

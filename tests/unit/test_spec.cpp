@@ -1,0 +1,85 @@
+// Unit tier: spec checks at the boundary (schema, then semantics), defaults, hashing.
+#include "test_support.hpp"
+
+using namespace ccmpd;
+
+namespace {
+
+nlohmann::json case_e() { return ccmpd::testing::load_json("jobs/bar1d/case_e.json"); }
+
+std::string first_pointer(const nlohmann::json& doc) {
+  auto spec = parse_spec(doc);
+  EXPECT_FALSE(spec.ok());
+  return spec.ok() ? std::string("<accepted>") : spec.errors().front().pointer;
+}
+
+}  // namespace
+
+TEST(Spec, AcceptsThePaperCaseAndFillsDefaults) {
+  auto doc = case_e();
+  doc["pd_model"].erase("alpha");
+  const Spec spec = ccmpd::testing::parse_or_fail(doc);
+  EXPECT_EQ(spec.dim, 1);
+  EXPECT_DOUBLE_EQ(spec.horizon, 3.0);
+  EXPECT_DOUBLE_EQ(spec.m, 3.0);
+  EXPECT_DOUBLE_EQ(spec.pd_model.alpha, 1.0);
+  EXPECT_DOUBLE_EQ(spec.doc["pd_model"]["alpha"].get<double>(), 1.0);
+}
+
+TEST(Spec, HorizonOrMButNotBoth) {
+  auto both = case_e();
+  both["m"] = 3;
+  EXPECT_EQ(first_pointer(both), "/m");
+  auto neither = case_e();
+  neither.erase("horizon");
+  EXPECT_EQ(first_pointer(neither), "/horizon");
+  auto small = case_e();
+  small["horizon"] = 0.5;
+  EXPECT_EQ(first_pointer(small), "/horizon");
+}
+
+TEST(Spec, SchemaErrorsNameTheKey) {
+  auto doc = case_e();
+  doc["grid"]["dx"] = -1;
+  EXPECT_EQ(first_pointer(doc), "/grid/dx");
+  doc = case_e();
+  doc["grid"].erase("dx");
+  EXPECT_EQ(first_pointer(doc), "/grid/dx");
+  doc = case_e();
+  doc["scene"] = "plate3d";
+  EXPECT_EQ(first_pointer(doc), "/scene");
+  doc = case_e();
+  doc["material"]["E"] = "one";
+  EXPECT_EQ(first_pointer(doc), "/material/E");
+  doc = case_e();
+  doc["displacement"]["params"]["a"] = "x";
+  EXPECT_EQ(first_pointer(doc), "/displacement/params/a");
+}
+
+TEST(Spec, RegionRulesOfSection31) {
+  auto doc = case_e();
+  doc["pd_region"]["min"] = {1.0};
+  EXPECT_EQ(first_pointer(doc), "/pd_region/min/0");
+  doc = case_e();
+  doc["pd_region"]["max"] = {31.0};
+  EXPECT_EQ(first_pointer(doc), "/pd_region/max/0");
+  doc = case_e();
+  doc["pd_region"] = {{"min", {10.0}}, {"max", {11.0}}};
+  EXPECT_EQ(first_pointer(doc), "/pd_region");
+}
+
+TEST(Spec, EqualSpecsHashEqual) {
+  auto a = case_e();
+  auto b = case_e();
+  b["horizon"] = 3.0;  // 3 and 3.0 are the same number
+  b["pd_model"].erase("alpha");  // the default is filled in
+  const Spec sa = ccmpd::testing::parse_or_fail(a), sb = ccmpd::testing::parse_or_fail(b);
+  EXPECT_EQ(spec_hash(sa), spec_hash(sb));
+  EXPECT_EQ(spec_hash(sa).size(), 64u);
+  b["horizon"] = 3.0000001;
+  EXPECT_NE(spec_hash(ccmpd::testing::parse_or_fail(b)), spec_hash(sa));
+}
+
+TEST(Spec, Sha256KnownAnswer) {
+  EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+}
