@@ -40,8 +40,9 @@ double disk_rect_area(double R, double x0, double x1, double y0, double y1) {
     if (!(hi > lo)) continue;
     const double xm = 0.5 * (lo + hi);
     const double hm = std::sqrt(std::fmax(0.0, R * R - xm * xm));
-    const bool top_is_h = hm < y1;      // min(y1, h) = h on this piece
-    const bool bottom_is_h = -hm > y0;  // max(y0, -h) = -h on this piece
+    // min(y1, h) = h on this piece (always so when y1 >= R: the midpoint may be the tangent point)
+    const bool top_is_h = y1 >= R || hm < y1;
+    const bool bottom_is_h = y0 <= -R || -hm > y0;  // max(y0, -h) = -h on this piece
     const double top = top_is_h ? hm : y1, bottom = bottom_is_h ? -hm : y0;
     if (top <= bottom) continue;  // the chord misses [y0, y1] on the whole piece
     const double H = half_chord_primitive(R, hi) - half_chord_primitive(R, lo);

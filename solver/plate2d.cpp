@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -9,6 +10,9 @@
 
 #ifdef _OPENMP
 #include <omp.h>
+#endif
+#ifdef __linux__
+#include <sys/mman.h>
 #endif
 
 #include "bond_law.hpp"
@@ -72,6 +76,20 @@ void visit_row(const Model& m, std::size_t p, Sink&& sink) {
 // A PD node whose whole family lies inside the grid (always so for specs that pass check()).
 bool family_inside(const Model& m, long i, long j, int reach) {
   return i - reach >= 0 && j - reach >= 0 && i + reach < static_cast<long>(m.nx()) && j + reach < static_cast<long>(m.ny());
+}
+
+// Asks for transparent huge pages on a large fresh buffer (Linux, THP in "madvise" mode): first
+// touch of fresh pages dominates assembling a GB-sized CSR on these machines.
+void advise_huge_pages(void* data, std::size_t bytes) {
+#ifdef __linux__
+  const std::uintptr_t huge = 2u << 20;
+  const auto begin = (reinterpret_cast<std::uintptr_t>(data) + huge - 1) & ~(huge - 1);
+  const auto end = (reinterpret_cast<std::uintptr_t>(data) + bytes) & ~(huge - 1);
+  if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#else
+  (void)data;
+  (void)bytes;
+#endif
 }
 
 int stencil_reach(const Model& m) {
@@ -278,6 +296,8 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& m) 
   long long nnz = 0;
   for (auto l : len) nnz += 4 * l;
   K.resizeNonZeros(static_cast<Eigen::Index>(nnz));
+  advise_huge_pages(K.valuePtr(), static_cast<std::size_t>(nnz) * sizeof(double));
+  advise_huge_pages(K.innerIndexPtr(), static_cast<std::size_t>(nnz) * sizeof(int));
   auto* outer = K.outerIndexPtr();
   long long pos = 0;
   for (std::size_t p = 0; p < n; ++p) {
@@ -426,21 +446,28 @@ SegmentIntegral analytic_out_of_balance(const ExpressionField& f, int along, dou
     const double e2 = along == 0 ? jump(0, o) + jump(1, t) : jump(0, o) + 1.5 * jump(1, t);
     out.F_distributional = {-thickness * K * delta * e1, -thickness * K * delta * e2};
   }
-  const int n = std::max(400, static_cast<int>(std::ceil((to - from) / step)));
+  // Midpoint rule; a sample whose stencil straddles a kink is split into 8 and only the split
+  // samples that still straddle it are left out (their length is reported).
+  const int n = std::max(2000, static_cast<int>(std::ceil((to - from) / step)));
   const double ds = (to - from) / n;
-  const double h = step / 8.0;
-  for (int s = 0; s < n; ++s) {
-    const double t = from + (s + 0.5) * ds;
+  const double h = 1e-3 * step;
+  auto sample = [&](double t, double w) {
     const std::array<double, 3> at = along == 0 ? std::array<double, 3>{t, position, 0} : std::array<double, 3>{position, t, 0};
-    const auto u1_xy = smooth_second(f, 0, 0, 1, at, h), u2_xy = smooth_second(f, 1, 0, 1, at, h);
-    // Horizontal (74): (3/2 u1,xx + u2,xy, u1,xy + u2,xx); vertical (77): (u1,yy + u2,xy, u1,xy + 3/2 u2,yy).
     const int ax = along;
+    const auto u1_xy = smooth_second(f, 0, 0, 1, at, h), u2_xy = smooth_second(f, 1, 0, 1, at, h);
     const auto u1_tt = smooth_second(f, 0, ax, ax, at, h), u2_tt = smooth_second(f, 1, ax, ax, at, h);
-    if (!u1_xy || !u2_xy || !u1_tt || !u2_tt) { out.excluded += ds; continue; }
+    if (!u1_xy || !u2_xy || !u1_tt || !u2_tt) return false;
+    // Horizontal (74): (3/2 u1,xx + u2,xy, u1,xy + u2,xx); vertical (77): (u1,yy + u2,xy, u1,xy + 3/2 u2,yy).
     const double e1 = along == 0 ? 1.5 * *u1_tt + *u2_xy : *u1_tt + *u2_xy;
     const double e2 = along == 0 ? *u1_xy + *u2_tt : *u1_xy + 1.5 * *u2_tt;
-    out.F[0] -= thickness * K * delta * e1 * ds;
-    out.F[1] -= thickness * K * delta * e2 * ds;
+    out.F[0] -= thickness * K * delta * e1 * w;
+    out.F[1] -= thickness * K * delta * e2 * w;
+    return true;
+  };
+  for (int s = 0; s < n; ++s) {
+    if (sample(from + (s + 0.5) * ds, ds)) continue;
+    for (int q = 0; q < 8; ++q)
+      if (!sample(from + (s + (q + 0.5) / 8.0) * ds, ds / 8.0)) out.excluded += ds / 8.0;
   }
   return out;
 }

@@ -7,6 +7,9 @@ add_executable(ccmpd_tests
   unit/test_bar1d_laws.cpp
   verification/test_bar1d_patch.cpp
   regression/test_bar1d_tables.cpp
+  unit/test_plate2d_laws.cpp
+  verification/test_plate2d_patch.cpp
+  regression/test_plate2d_tables.cpp
 )
 target_link_libraries(ccmpd_tests PRIVATE ccmpd_solver ccmpd_cli_output GTest::gtest_main)
 target_compile_definitions(ccmpd_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
