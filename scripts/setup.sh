@@ -7,6 +7,7 @@ PKGS=(
   libhdf5-dev nlohmann-json3-dev libcpp-httplib-dev libsqlite3-dev sqlite3
   libvalijson-dev libmuparser-dev libcli11-dev libssl-dev
   libgtest-dev libgmock-dev
+  clang libclang-rt-14-dev
   curl python3
 )
 SUDO=""

@@ -14,3 +14,8 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 1800 -LE heavy
 fi
+
+if [ "${CCMPD_SKIP_FUZZ:-0}" != "1" ] && command -v clang++ >/dev/null; then
+  echo "== libFuzzer: spec parser and expression evaluator (${CCMPD_FUZZ_SECONDS:-60} s) =="
+  bash scripts/fuzz.sh "${CCMPD_FUZZ_SECONDS:-60}"
+fi

@@ -154,7 +154,11 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
 
   progress.report(0.1, "imposing the displacement field");
   std::vector<double> u(model.nodes());
-  for (std::size_t i = 0; i < model.nodes(); ++i) u[i] = field->value(0, model.x(i));
+  for (std::size_t i = 0; i < model.nodes(); ++i) {
+    u[i] = field->value(0, model.x(i));
+    if (!std::isfinite(u[i]))
+      return Error{"/displacement/u/0", "the field is not finite at x = " + format_number(model.x(i))};
+  }
 
   // An imposed-displacement scene needs only K u: no factorization, no solve.
   progress.report(0.3, "reactions F = K u");

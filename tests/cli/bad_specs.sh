@@ -4,8 +4,10 @@ set -u
 ccmpd="$1"; dir="$2"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 pass=0; fail=0
-while IFS=$'\t' read -r file pointer; do
-  for cmd in run validate; do
+# expected.tsv: file, pointer, and optionally the commands to try (default "run validate"; a field
+# that is not finite at some node is only found when the nodes are sampled, i.e. by run).
+while IFS=$'\t' read -r file pointer modes; do
+  for cmd in ${modes:-run validate}; do
     out="$tmp/out-$file-$cmd"
     if [ "$cmd" = run ]; then "$ccmpd" run "$dir/$file" --out "$out" >"$tmp/stdout" 2>"$tmp/stderr"; rc=$?
     else "$ccmpd" validate "$dir/$file" >"$tmp/stdout" 2>"$tmp/stderr"; rc=$?; fi

@@ -1,0 +1,3 @@
+add_executable(ccmpd_fuzz_spec fuzz_spec.cpp)
+target_link_libraries(ccmpd_fuzz_spec PRIVATE ccmpd_solver)
+target_link_options(ccmpd_fuzz_spec PRIVATE -fsanitize=fuzzer)
