@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <string>
 
@@ -95,6 +96,14 @@ int main(int argc, char** argv) {
     }
     out["csr_vs_matrix_free_max_rel_diff"] = diff / scale;
     out["peak_rss_mb_with_csr"] = peak_rss_mb();
+  }
+  if (csr) {
+    // What first touch of fresh memory costs on this machine (it dominates a GB-sized assembly).
+    const std::size_t n = std::size_t{1} << 26;  // 512 MiB of doubles
+    const auto t0 = Clock::now();
+    std::unique_ptr<double[]> buf(new double[n]);
+    for (std::size_t k = 0; k < n; k += 512) buf[k] = 1.0;
+    out["first_touch_s_per_gib"] = since(t0) * 2.0;
   }
   std::cout << out.dump(2) << "\n";
   return 0;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
+#include <cstdio>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -485,9 +486,13 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   const double model_s = seconds_since(tm);
   auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
   if (!field) return field.errors();
-  if (std::fabs(model.nu - 1.0 / 3.0) > 1e-12)
-    r.warnings.push_back("bond-based PD in 2D has nu = 1/3 (A.20, A.28) but material.nu = " + std::to_string(model.nu) +
-                         ": the PD and FEM models are inconsistent and linear patch tests fail");
+  if (std::fabs(model.nu - 1.0 / 3.0) > 1e-12) {
+    char nu[32];
+    std::snprintf(nu, sizeof nu, "%.17g", model.nu);
+    r.warnings.push_back(std::string("bond-based PD in 2D has nu = 1/3 (A.20, A.28) but material.nu = ") + nu +
+                         ": the PD and FEM models are inconsistent (tractions across a straight interface no longer "
+                         "balance for linear fields, and solved linear patch tests fail)");
+  }
 
   progress.report(0.05, "imposing the displacement field");
   const auto tu = Clock::now();
