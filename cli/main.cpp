@@ -7,6 +7,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "commands.hpp"
 #include "output.hpp"
 #include "run.hpp"
 #include "spec.hpp"
@@ -103,11 +104,14 @@ int main(int argc, char** argv) {
   auto* validate_cmd = app.add_subcommand("validate", "Check a spec (schema and semantic rules) without running it");
   validate_cmd->add_option("spec", validate_path, "spec file (JSON)")->required();
 
+  auto service_commands = ccmpd::server::register_service_commands(app);  // serve, study (server/)
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
+  if (service_commands->selected()) return service_commands->run();
   if (*run_cmd) return cmd_run(spec_path, out_dir, quiet);
   if (*validate_cmd) return cmd_validate(validate_path);
   return exit_failed;

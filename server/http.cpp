@@ -1,0 +1,395 @@
+#include "http.hpp"
+
+#include <httplib.h>
+#include <openssl/crypto.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "report.hpp"
+#include "server_generated.hpp"
+#include "service.hpp"
+#include "spec.hpp"
+
+namespace ccmpd::server {
+
+const char* openapi_text() { return generated::openapi; }
+
+namespace {
+
+constexpr const char* kProblemType = "application/problem+json";
+
+std::string slug(int status) {
+  switch (status) {
+    case 400: return "malformed-request";
+    case 401: return "unauthorized";
+    case 404: return "not-found";
+    case 405: return "method-not-allowed";
+    case 409: return "conflict";
+    case 411: return "length-required";
+    case 413: return "payload-too-large";
+    case 415: return "unsupported-media-type";
+    case 422: return "invalid-spec";
+    case 503: return "store-unavailable";
+    default: return "error-" + std::to_string(status);
+  }
+}
+
+}  // namespace
+
+json problem(int status, const std::string& title, const std::string& detail, const std::vector<Error>& errors,
+             const std::string& instance) {
+  json p;
+  p["type"] = "https://ccmpd.invalid/problems/" + slug(status);
+  p["title"] = title;
+  p["status"] = status;
+  p["detail"] = detail;
+  if (!instance.empty()) p["instance"] = instance;
+  if (!errors.empty()) {
+    json list = json::array();
+    for (const auto& e : errors) list.push_back({{"pointer", e.pointer}, {"detail", e.reason}});
+    p["errors"] = list;
+    p["pointer"] = errors.front().pointer;
+  }
+  return p;
+}
+
+struct HttpService::Impl {
+  Store& store;
+  HttpConfig config;
+  std::function<void()> on_submit;
+  int workers;
+  httplib::Server server;
+  int port = -1;
+
+  Impl(Store& s, HttpConfig c, std::function<void()> notify, int n)
+      : store(s), config(std::move(c)), on_submit(std::move(notify)), workers(n) {}
+
+  static void send_json(httplib::Response& res, int status, const json& body) {
+    res.status = status;
+    res.set_content(body.dump(2) + "\n", "application/json");
+  }
+  static void send_problem(httplib::Response& res, const httplib::Request& req, int status, const std::string& title,
+                           const std::string& detail, const std::vector<Error>& errors = {}) {
+    res.status = status;
+    res.set_content(problem(status, title, detail, errors, req.path).dump(2) + "\n", kProblemType);
+  }
+
+  bool authorised(const httplib::Request& req) const {
+    if (config.token.empty()) return true;
+    const std::string header = req.get_header_value("Authorization");
+    const std::string expected = "Bearer " + config.token;
+    return header.size() == expected.size() && CRYPTO_memcmp(header.data(), expected.data(), header.size()) == 0;
+  }
+
+  /// Runs before any body is read: refuses what cpp-httplib 0.11.4 would read unbounded.
+  httplib::Server::HandlerResponse pre_route(const httplib::Request& req, httplib::Response& res) {
+    if (req.has_header("Transfer-Encoding")) {
+      res.set_header("Connection", "close");
+      send_problem(res, req, 411, "Length Required",
+                   "request bodies must be sent with Content-Length; Transfer-Encoding (chunked) is refused");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    if (req.has_header("Content-Encoding")) {
+      res.set_header("Connection", "close");
+      send_problem(res, req, 415, "Unsupported Media Type", "compressed request bodies (Content-Encoding) are refused");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    if (req.has_header("Content-Length")) {
+      const std::string len = req.get_header_value("Content-Length");
+      char* end = nullptr;
+      const unsigned long long n = std::strtoull(len.c_str(), &end, 10);
+      if (end == len.c_str() || *end != '\0' || n > config.max_body) {
+        res.set_header("Connection", "close");
+        send_problem(res, req, 413, "Payload Too Large",
+                     "request bodies are limited to " + std::to_string(config.max_body) + " bytes");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+    }
+    if (req.method != "GET" && req.method != "HEAD" && !authorised(req)) {
+      res.set_header("WWW-Authenticate", "Bearer realm=\"ccmpd\"");
+      res.set_header("Connection", "close");
+      send_problem(res, req, 401, "Unauthorized", "this endpoint needs an Authorization: Bearer token");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    return httplib::Server::HandlerResponse::Unhandled;
+  }
+
+  /// Parses a JSON request body; sends 400 and returns false when malformed.
+  static bool parse_body(const httplib::Request& req, httplib::Response& res, json& out) {
+    out = json::parse(req.body, nullptr, false);
+    if (out.is_discarded()) {
+      std::string why;
+      try {
+        const json again = json::parse(req.body);
+        (void)again;
+      } catch (const json::parse_error& e) {
+        why = e.what();
+      }
+      send_problem(res, req, 400, "Malformed JSON", "the request body is not valid JSON: " + why, {{"", why}});
+      return false;
+    }
+    return true;
+  }
+
+  static bool flag(const httplib::Request& req, const char* name) {
+    if (!req.has_param(name)) return false;
+    const std::string v = req.get_param_value(name);
+    return v.empty() || v == "true" || v == "1" || v == "yes";
+  }
+
+  json job_view(const JobRow& j, bool with_result) {
+    json v;
+    v["id"] = job_ref(j.id);
+    v["status"] = j.status;
+    v["progress"] = j.progress;
+    v["stage"] = j.stage;
+    v["scene"] = j.scene;
+    v["spec_sha256"] = j.spec_hash;
+    v["attempts"] = j.attempts;
+    v["created_at"] = j.created_at;
+    if (j.started_at > 0) v["started_at"] = j.started_at;
+    if (j.finished_at > 0) v["finished_at"] = j.finished_at;
+    if (!j.error.empty()) v["error"] = j.error;
+    v["links"] = {{"self", "/v1/jobs/" + job_ref(j.id)}, {"history", "/v1/jobs/" + job_ref(j.id) + "/history"}};
+    if (j.status == "succeeded") {
+      v["links"]["result_h5"] = "/v1/jobs/" + job_ref(j.id) + "/result.h5";
+      if (auto r = store.result(j.id)) {
+        if (with_result) v["result"] = r->result;
+        else v["summary"] = r->summary;
+        v["run"] = {{"wall_s", r->stats.wall_s}, {"cpu_s", r->stats.cpu_s}, {"max_rss_kb", r->stats.max_rss_kb}};
+      }
+    }
+    return v;
+  }
+
+  std::optional<JobRow> find_job(const httplib::Request& req, httplib::Response& res) {
+    const auto id = parse_ref(req.matches[1], 'j');
+    std::optional<JobRow> job;
+    if (id > 0) job = store.job(id);
+    if (!job) send_problem(res, req, 404, "Not Found", "no job " + std::string(req.matches[1]));
+    return job;
+  }
+
+  std::optional<StudyRow> find_study(const httplib::Request& req, httplib::Response& res) {
+    const auto id = parse_ref(req.matches[1], 's');
+    std::optional<StudyRow> study;
+    if (id > 0) study = store.study(id);
+    if (!study) send_problem(res, req, 404, "Not Found", "no study " + std::string(req.matches[1]));
+    return study;
+  }
+
+  void routes() {
+    using httplib::Request;
+    using httplib::Response;
+
+    server.Get("/v1/health", [this](const Request& req, Response& res) {
+      if (!store.healthy()) return send_problem(res, req, 503, "Store Unavailable", "the job store cannot be reached");
+      send_json(res, 200, {{"status", "ok"}, {"store", "reachable"}, {"code_version", code_version()}, {"workers", workers}});
+    });
+
+    server.Get("/v1/schemas/spec", [](const Request&, Response& res) {
+      res.status = 200;
+      res.set_content(spec_schema().dump(2) + "\n", "application/schema+json");
+    });
+
+    server.Get("/v1/openapi.json", [](const Request&, Response& res) {
+      res.status = 200;
+      res.set_content(openapi_text(), "application/json");
+    });
+
+    server.Post("/v1/jobs", [this](const Request& req, Response& res) {
+      json body;
+      if (!parse_body(req, res, body)) return;
+      auto submitted = submit_job(store, body, flag(req, "force"));
+      if (!submitted) {
+        return send_problem(res, req, 422, "Invalid Spec", format_errors(submitted.errors()), submitted.errors());
+      }
+      if (!submitted->existing && on_submit) on_submit();
+      const std::string ref = job_ref(submitted->id);
+      res.set_header("Location", "/v1/jobs/" + ref);
+      send_json(res, 202, {{"id", ref}, {"status", submitted->status}, {"existing", submitted->existing}});
+    });
+
+    server.Get("/v1/jobs", [this](const Request& req, Response& res) {
+      JobFilter f;
+      if (req.has_param("status")) {
+        const auto s = req.get_param_value("status");
+        bool known = false;
+        for (const char* k : kStatuses) known = known || s == k;
+        if (!known)
+          return send_problem(res, req, 400, "Bad Query", "status must be one of queued, running, succeeded, failed, cancelled");
+        f.status = s;
+      }
+      if (req.has_param("study")) {
+        const auto id = parse_ref(req.get_param_value("study"), 's');
+        if (id <= 0) return send_problem(res, req, 400, "Bad Query", "study must be a study id such as s1");
+        f.study = id;
+      }
+      if (req.has_param("cursor")) {
+        const auto id = parse_ref(req.get_param_value("cursor"), 'j');
+        if (id <= 0) return send_problem(res, req, 400, "Bad Query", "cursor must be the next_cursor of a previous page");
+        f.after_id = id;
+      }
+      if (req.has_param("limit")) {
+        const auto text = req.get_param_value("limit");
+        const auto n = parse_ref(text, 'x');
+        if (n < 1 || n > 500) return send_problem(res, req, 400, "Bad Query", "limit must be 1 to 500");
+        f.limit = static_cast<int>(n);
+      }
+      auto rows = store.jobs(f);
+      json list = json::array();
+      for (const auto& j : rows) list.push_back(job_view(j, false));
+      json body = {{"jobs", list}};
+      body["next_cursor"] = static_cast<int>(rows.size()) == f.limit ? json(job_ref(rows.back().id)) : json();
+      send_json(res, 200, body);
+    });
+
+    server.Get(R"(/v1/jobs/([^/]+))", [this](const Request& req, Response& res) {
+      if (auto job = find_job(req, res)) send_json(res, 200, job_view(*job, true));
+    });
+
+    server.Get(R"(/v1/jobs/([^/]+)/history)", [this](const Request& req, Response& res) {
+      if (auto job = find_job(req, res)) {
+        send_json(res, 200, {{"id", job_ref(job->id)}, {"status", job->status}, {"history", store.history(job->id)},
+                             {"attempts", store.attempts(job->id)}});
+      }
+    });
+
+    server.Get(R"(/v1/jobs/([^/]+)/result\.h5)", [this](const Request& req, Response& res) {
+      auto job = find_job(req, res);
+      if (!job) return;
+      auto result = store.result(job->id);
+      if (!result)
+        return send_problem(res, req, 404, "Not Found", "job " + job_ref(job->id) + " has no result (status " + job->status + ")");
+      std::ifstream in(result->h5_path, std::ios::binary);
+      if (!in) return send_problem(res, req, 500, "Result File Missing", "cannot read " + result->h5_path);
+      std::stringstream buf;
+      buf << in.rdbuf();
+      res.status = 200;
+      res.set_header("Content-Disposition", "attachment; filename=\"" + job_ref(job->id) + ".h5\"");
+      res.set_content(buf.str(), "application/x-hdf5");
+    });
+
+    server.Post(R"(/v1/jobs/([^/]+)/cancel)", [this](const Request& req, Response& res) {
+      const auto id = parse_ref(req.matches[1], 'j');
+      const auto outcome = id > 0 ? store.cancel_job(id) : CancelResult::not_found;
+      if (outcome == CancelResult::not_found)
+        return send_problem(res, req, 404, "Not Found", "no job " + std::string(req.matches[1]));
+      auto job = store.job(id);
+      if (outcome == CancelResult::already_final)
+        return send_problem(res, req, 409, "Conflict", "job " + job_ref(id) + " is already " + job->status);
+      send_json(res, 200, {{"id", job_ref(id)}, {"status", job->status}});
+    });
+
+    server.Post("/v1/studies", [this](const Request& req, Response& res) {
+      json body;
+      if (!parse_body(req, res, body)) return;
+      auto submitted = submit_study(store, body, flag(req, "force"));
+      if (!submitted) {
+        return send_problem(res, req, 422, "Invalid Study", format_errors(submitted.errors()), submitted.errors());
+      }
+      if (on_submit) on_submit();
+      const std::string ref = study_ref(submitted->id);
+      res.set_header("Location", "/v1/studies/" + ref);
+      const auto points = store.study_points(submitted->id);
+      send_json(res, 202, {{"id", ref}, {"status", "submitted"}, {"points", points.size()}, {"existing", submitted->existing}});
+    });
+
+    server.Get(R"(/v1/studies/([^/]+))", [this](const Request& req, Response& res) {
+      auto study = find_study(req, res);
+      if (!study) return;
+      const auto points = store.study_points(study->id);
+      json list = json::array();
+      std::map<std::string, int> counts;
+      for (const char* s : kStatuses) counts[s] = 0;
+      for (const auto& p : points) {
+        ++counts[p.job.status];
+        json v = {{"point", p.point}, {"values", p.values}, {"job", job_ref(p.job.id)}, {"status", p.job.status},
+                  {"progress", p.job.progress}};
+        if (p.result) {
+          v["e_r"] = p.result->summary.contains("e_r") ? p.result->summary["e_r"] : json();
+          v["wall_s"] = p.result->stats.wall_s;
+          v["cpu_s"] = p.result->stats.cpu_s;
+          v["max_rss_kb"] = p.result->stats.max_rss_kb;
+        }
+        if (!p.job.error.empty()) v["error"] = p.job.error;
+        list.push_back(v);
+      }
+      const bool done = counts["queued"] == 0 && counts["running"] == 0;
+      send_json(res, 200, {{"id", study_ref(study->id)}, {"name", study->doc.value("name", "")}, {"mode", study->mode},
+                           {"counts", counts}, {"done", done}, {"points", list},
+                           {"links", {{"report", "/v1/studies/" + study_ref(study->id) + "/report"}}}});
+    });
+
+    server.Get(R"(/v1/studies/([^/]+)/report)", [this](const Request& req, Response& res) {
+      auto study = find_study(req, res);
+      if (!study) return;
+      const json report = study_report(*study, store.study_points(study->id));
+      const std::string format = req.has_param("format") ? req.get_param_value("format") : "json";
+      if (format == "csv") {
+        res.status = 200;
+        res.set_content(report_csv(report), "text/csv; charset=utf-8");
+      } else if (format == "json") {
+        send_json(res, 200, report);
+      } else {
+        send_problem(res, req, 400, "Bad Query", "format must be json or csv");
+      }
+    });
+
+    server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) {
+      auto study = find_study(req, res);
+      if (!study) return;
+      const int n = store.cancel_study(study->id);
+      send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"counts", store.study_counts(study->id)}});
+    });
+  }
+
+  void install() {
+    server.set_payload_max_length(config.max_body);
+    server.set_keep_alive_max_count(20);
+    server.set_read_timeout(10, 0);
+    server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });
+    server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+      if (!res.body.empty()) return;
+      const std::string title = res.status == 404 ? "Not Found" : res.status == 413 ? "Payload Too Large" : "Error";
+      res.set_content(problem(res.status, title, "no such resource or method: " + req.method + " " + req.path, {}, req.path).dump(2) + "\n",
+                      kProblemType);
+    });
+    server.set_exception_handler([](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
+      std::string what = "unknown error";
+      try {
+        if (ep) std::rethrow_exception(ep);
+      } catch (const std::exception& e) {
+        what = e.what();
+      } catch (...) {
+      }
+      const bool store_error = what.rfind("sqlite:", 0) == 0;
+      res.status = store_error ? 503 : 500;
+      res.set_content(problem(res.status, store_error ? "Store Unavailable" : "Internal Error", what, {}, req.path).dump(2) + "\n",
+                      kProblemType);
+    });
+    routes();
+  }
+};
+
+HttpService::HttpService(Store& store, HttpConfig config, std::function<void()> on_submit, int worker_count)
+    : impl_(std::make_unique<Impl>(store, std::move(config), std::move(on_submit), worker_count)) {
+  impl_->install();
+}
+
+HttpService::~HttpService() { stop(); }
+
+int HttpService::bind() {
+  if (impl_->config.port == 0) impl_->port = impl_->server.bind_to_any_port(impl_->config.bind);
+  else impl_->port = impl_->server.bind_to_port(impl_->config.bind, impl_->config.port) ? impl_->config.port : -1;
+  return impl_->port;
+}
+
+bool HttpService::listen() { return impl_->server.listen_after_bind(); }
+
+void HttpService::stop() {
+  if (impl_ && impl_->server.is_running()) impl_->server.stop();
+}
+
+}  // namespace ccmpd::server

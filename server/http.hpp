@@ -1,0 +1,48 @@
+#pragma once
+// The HTTP API (cpp-httplib): endpoints of shared/contract.md plus job listing, HDF5 download,
+// schema, OpenAPI document and study cancel. Errors are RFC 9457 application/problem+json naming
+// the JSON Pointer. Request bodies: Content-Length only (chunked -> 411, CVE-2025-46728), no
+// Content-Encoding (415), at most max_body bytes (413). With a token, every POST needs
+// `Authorization: Bearer TOKEN`.
+#include <nlohmann/json.hpp>
+
+#include <cstddef>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "store.hpp"
+
+namespace ccmpd::server {
+
+struct HttpConfig {
+  std::string bind = "127.0.0.1";
+  int port = 8080;                    // 0: any free port (see HttpService::bind)
+  std::size_t max_body = 4u << 20;
+  std::string token;                  // empty: no authentication
+};
+
+/// Problem document (RFC 9457).
+nlohmann::json problem(int status, const std::string& title, const std::string& detail,
+                       const std::vector<Error>& errors = {}, const std::string& instance = "");
+
+class HttpService {
+ public:
+  /// on_submit wakes the workers; worker_count is reported by /v1/health.
+  HttpService(Store& store, HttpConfig config, std::function<void()> on_submit, int worker_count);
+  ~HttpService();
+  /// Binds the listening socket; returns the port, or -1.
+  int bind();
+  /// Serves until stop(); false when the socket could not be used.
+  bool listen();
+  void stop();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// The hand-written OpenAPI 3 document (schemas/openapi.json, embedded at build time).
+const char* openapi_text();
+
+}  // namespace ccmpd::server

@@ -1,0 +1,41 @@
+#pragma once
+// Pieces shared by the HTTP server and the embedded `ccmpd study`: the data directory (exclusively
+// locked while a process serves it) and the submit paths (validate, hash, dedupe, store).
+#include <memory>
+#include <string>
+
+#include "error.hpp"
+#include "store.hpp"
+
+namespace ccmpd::server {
+
+/// DIR/ccmpd.sqlite, DIR/results/*.h5, DIR/work/ (scratch), DIR/lock (flock: one process per DIR).
+class DataDir {
+ public:
+  static Outcome<std::unique_ptr<DataDir>> open(const std::string& path);
+  ~DataDir();
+  DataDir(const DataDir&) = delete;
+  DataDir& operator=(const DataDir&) = delete;
+  const std::string& path() const { return path_; }
+  std::string db_path() const { return path_ + "/ccmpd.sqlite"; }
+  std::string results_dir() const { return path_ + "/results"; }
+  std::string work_dir() const { return path_ + "/work"; }
+  /// Removes scratch left by a killed process (work dirs, *.h5.tmp). Safe: the lock is held.
+  void clean_scratch() const;
+
+ private:
+  DataDir(std::string path, int lock_fd) : path_(std::move(path)), lock_fd_(lock_fd) {}
+  std::string path_;
+  int lock_fd_;
+};
+
+/// Validates and stores one spec (dedupe by the hash of the resolved spec unless force).
+Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force);
+
+/// Expands, validates and stores a study.
+Outcome<SubmitOutcome> submit_study(Store& store, const json& study, bool force);
+
+/// Parses an id: "j17" / "s3" (prefix given) or a bare number. 0 when malformed.
+std::int64_t parse_ref(const std::string& text, char prefix);
+
+}  // namespace ccmpd::server

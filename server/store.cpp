@@ -1,0 +1,616 @@
+#include "store.hpp"
+
+#include <sqlite3.h>
+
+#include <stdexcept>
+#include <utility>
+
+namespace ccmpd::server {
+
+bool is_final_status(const std::string& status) {
+  return status == "succeeded" || status == "failed" || status == "cancelled";
+}
+
+namespace {
+
+/// SQLite failures inside the store are exceptions; the HTTP layer maps them to 503.
+[[noreturn]] void fail_sql(sqlite3* db, const std::string& what) {
+  throw std::runtime_error("sqlite: " + what + ": " + (db ? sqlite3_errmsg(db) : "no database"));
+}
+
+class Stmt {
+ public:
+  Stmt(sqlite3* db, const char* sql) : db_(db) {
+    if (sqlite3_prepare_v2(db, sql, -1, &st_, nullptr) != SQLITE_OK) fail_sql(db, std::string("prepare ") + sql);
+  }
+  ~Stmt() { sqlite3_finalize(st_); }
+  Stmt(const Stmt&) = delete;
+  Stmt& operator=(const Stmt&) = delete;
+
+  Stmt& bind(int i, std::int64_t v) { check(sqlite3_bind_int64(st_, i, v)); return *this; }
+  Stmt& bind(int i, int v) { check(sqlite3_bind_int64(st_, i, v)); return *this; }
+  Stmt& bind(int i, double v) { check(sqlite3_bind_double(st_, i, v)); return *this; }
+  Stmt& bind(int i, const std::string& v) {
+    check(sqlite3_bind_text(st_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
+    return *this;
+  }
+  Stmt& bind_null(int i) { check(sqlite3_bind_null(st_, i)); return *this; }
+
+  /// True while a row is available.
+  bool step() {
+    const int rc = sqlite3_step(st_);
+    if (rc == SQLITE_ROW) return true;
+    if (rc == SQLITE_DONE) return false;
+    fail_sql(db_, "step");
+  }
+  void exec() { while (step()) {} }
+
+  std::int64_t i64(int col) const { return sqlite3_column_int64(st_, col); }
+  double f64(int col) const { return sqlite3_column_double(st_, col); }
+  bool is_null(int col) const { return sqlite3_column_type(st_, col) == SQLITE_NULL; }
+  std::string text(int col) const {
+    const auto* p = sqlite3_column_text(st_, col);
+    return p ? std::string(reinterpret_cast<const char*>(p), static_cast<std::size_t>(sqlite3_column_bytes(st_, col)))
+             : std::string();
+  }
+  json js(int col) const {
+    if (is_null(col)) return nullptr;
+    return json::parse(text(col));
+  }
+
+ private:
+  void check(int rc) { if (rc != SQLITE_OK) fail_sql(db_, "bind"); }
+  sqlite3* db_;
+  sqlite3_stmt* st_ = nullptr;
+};
+
+void exec_sql(sqlite3* db, const char* sql) {
+  char* msg = nullptr;
+  if (sqlite3_exec(db, sql, nullptr, nullptr, &msg) != SQLITE_OK) {
+    std::string m = msg ? msg : "?";
+    sqlite3_free(msg);
+    throw std::runtime_error(std::string("sqlite: ") + m + " in: " + sql);
+  }
+}
+
+/// BEGIN IMMEDIATE ... COMMIT, rolled back unless commit() ran.
+class Tx {
+ public:
+  explicit Tx(sqlite3* db) : db_(db) { exec_sql(db_, "BEGIN IMMEDIATE"); }
+  ~Tx() {
+    if (!done_) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+  }
+  void commit() { exec_sql(db_, "COMMIT"); done_ = true; }
+
+ private:
+  sqlite3* db_;
+  bool done_ = false;
+};
+
+constexpr const char* kJobColumns =
+    "j.id, j.spec_hash, j.spec, j.scene, j.status, j.attempts, j.max_attempts, j.progress, j.stage, j.error, "
+    "j.lease_owner, j.lease_expires, j.created_at, j.started_at, j.finished_at";
+
+JobRow read_job(const Stmt& s, int c0 = 0) {
+  JobRow r;
+  r.id = s.i64(c0 + 0);
+  r.spec_hash = s.text(c0 + 1);
+  r.spec = s.js(c0 + 2);
+  r.scene = s.text(c0 + 3);
+  r.status = s.text(c0 + 4);
+  r.attempts = static_cast<int>(s.i64(c0 + 5));
+  r.max_attempts = static_cast<int>(s.i64(c0 + 6));
+  r.progress = s.f64(c0 + 7);
+  r.stage = s.text(c0 + 8);
+  r.error = s.text(c0 + 9);
+  r.lease_owner = s.text(c0 + 10);
+  r.lease_expires = s.f64(c0 + 11);
+  r.created_at = s.f64(c0 + 12);
+  r.started_at = s.f64(c0 + 13);
+  r.finished_at = s.f64(c0 + 14);
+  return r;
+}
+
+constexpr const char* kResultColumns =
+    "r.job_id, r.attempt, r.summary, r.result, r.h5_path, r.wall_s, r.cpu_s, r.max_rss_kb, r.exit_code, r.stored_at";
+
+ResultRow read_result(const Stmt& s, int c0 = 0) {
+  ResultRow r;
+  r.job_id = s.i64(c0 + 0);
+  r.attempt = static_cast<int>(s.i64(c0 + 1));
+  r.summary = s.js(c0 + 2);
+  r.result = s.js(c0 + 3);
+  r.h5_path = s.text(c0 + 4);
+  r.stats.wall_s = s.f64(c0 + 5);
+  r.stats.cpu_s = s.f64(c0 + 6);
+  r.stats.max_rss_kb = static_cast<long>(s.i64(c0 + 7));
+  r.stats.exit_code = static_cast<int>(s.i64(c0 + 8));
+  r.stored_at = s.f64(c0 + 9);
+  return r;
+}
+
+}  // namespace
+
+Outcome<std::unique_ptr<Store>> Store::open(const std::string& path, const Clock& clock) {
+  sqlite3* db = nullptr;
+  const int rc = sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+                                 nullptr);
+  if (rc != SQLITE_OK) {
+    std::string msg = db ? sqlite3_errmsg(db) : "out of memory";
+    sqlite3_close(db);
+    return Error{"", "cannot open database " + path + ": " + msg, ErrorKind::io};
+  }
+  std::unique_ptr<Store> store(new Store(db, clock));
+  try {
+    store->migrate();
+  } catch (const std::exception& e) {
+    return Error{"", e.what(), ErrorKind::io};
+  }
+  return store;
+}
+
+Store::Store(sqlite3* db, const Clock& clock) : db_(db), clock_(clock) {}
+
+Store::~Store() { sqlite3_close(db_); }
+
+void Store::migrate() {
+  sqlite3_busy_timeout(db_, 10000);
+  exec_sql(db_, "PRAGMA journal_mode=WAL");
+  exec_sql(db_, "PRAGMA synchronous=FULL");
+  exec_sql(db_, "PRAGMA foreign_keys=ON");
+  Tx tx(db_);
+  exec_sql(db_, R"sql(
+    CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    CREATE TABLE IF NOT EXISTS jobs(
+      id INTEGER PRIMARY KEY AUTOINCREMENT,
+      spec_hash TEXT NOT NULL,
+      spec TEXT NOT NULL,
+      scene TEXT NOT NULL,
+      status TEXT NOT NULL CHECK (status IN ('queued','running','succeeded','failed','cancelled')),
+      attempts INTEGER NOT NULL DEFAULT 0,
+      max_attempts INTEGER NOT NULL DEFAULT 3,
+      progress REAL NOT NULL DEFAULT 0,
+      stage TEXT NOT NULL DEFAULT '',
+      error TEXT NOT NULL DEFAULT '',
+      lease_owner TEXT NOT NULL DEFAULT '',
+      lease_expires REAL NOT NULL DEFAULT 0,
+      created_at REAL NOT NULL,
+      started_at REAL NOT NULL DEFAULT 0,
+      finished_at REAL NOT NULL DEFAULT 0);
+    CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs(status, id);
+    CREATE INDEX IF NOT EXISTS jobs_by_hash ON jobs(spec_hash);
+    CREATE TABLE IF NOT EXISTS attempts(
+      job_id INTEGER NOT NULL REFERENCES jobs(id),
+      attempt INTEGER NOT NULL,
+      owner TEXT NOT NULL,
+      started_at REAL NOT NULL,
+      finished_at REAL NOT NULL DEFAULT 0,
+      outcome TEXT NOT NULL DEFAULT 'running',
+      detail TEXT NOT NULL DEFAULT '',
+      exit_code INTEGER NOT NULL DEFAULT -1,
+      signal INTEGER NOT NULL DEFAULT 0,
+      wall_s REAL NOT NULL DEFAULT 0,
+      cpu_s REAL NOT NULL DEFAULT 0,
+      max_rss_kb INTEGER NOT NULL DEFAULT 0,
+      PRIMARY KEY(job_id, attempt));
+    CREATE TABLE IF NOT EXISTS results(
+      job_id INTEGER PRIMARY KEY REFERENCES jobs(id),
+      attempt INTEGER NOT NULL,
+      summary TEXT NOT NULL,
+      result TEXT NOT NULL,
+      h5_path TEXT NOT NULL,
+      wall_s REAL NOT NULL,
+      cpu_s REAL NOT NULL,
+      max_rss_kb INTEGER NOT NULL,
+      exit_code INTEGER NOT NULL,
+      stored_at REAL NOT NULL);
+    CREATE TABLE IF NOT EXISTS history(
+      job_id INTEGER NOT NULL REFERENCES jobs(id),
+      step INTEGER NOT NULL,
+      record TEXT NOT NULL,
+      PRIMARY KEY(job_id, step));
+    CREATE TABLE IF NOT EXISTS studies(
+      id INTEGER PRIMARY KEY AUTOINCREMENT,
+      hash TEXT NOT NULL,
+      doc TEXT NOT NULL,
+      mode TEXT NOT NULL,
+      created_at REAL NOT NULL);
+    CREATE INDEX IF NOT EXISTS studies_by_hash ON studies(hash);
+    CREATE TABLE IF NOT EXISTS study_points(
+      study_id INTEGER NOT NULL REFERENCES studies(id),
+      point INTEGER NOT NULL,
+      job_id INTEGER NOT NULL REFERENCES jobs(id),
+      vals TEXT NOT NULL,
+      PRIMARY KEY(study_id, point));
+    CREATE INDEX IF NOT EXISTS study_points_by_job ON study_points(job_id);
+    INSERT OR IGNORE INTO meta(key, value) VALUES('schema_version', '1');
+  )sql");
+  tx.commit();
+}
+
+bool Store::healthy() {
+  std::lock_guard lock(mutex_);
+  try {
+    Stmt s(db_, "SELECT count(*) FROM meta");
+    return s.step();
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+std::optional<std::int64_t> Store::live_job_by_hash(const std::string& hash) {
+  Stmt s(db_,
+         "SELECT id FROM jobs WHERE spec_hash = ?1 AND status IN ('queued','running','succeeded') "
+         "ORDER BY (status = 'succeeded') DESC, id DESC LIMIT 1");
+  s.bind(1, hash);
+  if (s.step()) return s.i64(0);
+  return std::nullopt;
+}
+
+std::int64_t Store::insert_job(const NewJob& job, int max_attempts) {
+  Stmt s(db_,
+         "INSERT INTO jobs(spec_hash, spec, scene, status, max_attempts, created_at) VALUES(?1, ?2, ?3, 'queued', ?4, ?5)");
+  s.bind(1, job.spec_hash).bind(2, job.spec.dump()).bind(3, job.scene).bind(4, max_attempts).bind(5, clock_.now());
+  s.exec();
+  return sqlite3_last_insert_rowid(db_);
+}
+
+SubmitOutcome Store::submit_job(const NewJob& job, bool force, int max_attempts) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  SubmitOutcome out;
+  if (!force) {
+    if (auto id = live_job_by_hash(job.spec_hash)) {
+      out.id = *id;
+      out.existing = true;
+    }
+  }
+  if (!out.existing) out.id = insert_job(job, max_attempts);
+  Stmt s(db_, "SELECT status FROM jobs WHERE id = ?1");
+  s.bind(1, out.id);
+  if (s.step()) out.status = s.text(0);
+  tx.commit();
+  return out;
+}
+
+SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, const std::string& mode,
+                                  const std::vector<StudyPointInput>& points, bool force, int max_attempts) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  SubmitOutcome out;
+  if (!force) {
+    Stmt s(db_, "SELECT id FROM studies WHERE hash = ?1 ORDER BY id DESC LIMIT 1");
+    s.bind(1, hash);
+    if (s.step()) {
+      out.id = s.i64(0);
+      out.existing = true;
+    }
+  }
+  if (!out.existing) {
+    Stmt s(db_, "INSERT INTO studies(hash, doc, mode, created_at) VALUES(?1, ?2, ?3, ?4)");
+    s.bind(1, hash).bind(2, doc.dump()).bind(3, mode).bind(4, clock_.now());
+    s.exec();
+    out.id = sqlite3_last_insert_rowid(db_);
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      std::optional<std::int64_t> job_id;
+      if (!force) job_id = live_job_by_hash(points[i].job.spec_hash);
+      if (!job_id) job_id = insert_job(points[i].job, max_attempts);
+      Stmt p(db_, "INSERT INTO study_points(study_id, point, job_id, vals) VALUES(?1, ?2, ?3, ?4)");
+      p.bind(1, out.id).bind(2, static_cast<std::int64_t>(i)).bind(3, *job_id).bind(4, points[i].values.dump());
+      p.exec();
+    }
+  }
+  out.status = "submitted";
+  tx.commit();
+  return out;
+}
+
+std::optional<JobRow> Store::job(std::int64_t id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, (std::string("SELECT ") + kJobColumns + " FROM jobs j WHERE j.id = ?1").c_str());
+  s.bind(1, id);
+  if (s.step()) return read_job(s);
+  return std::nullopt;
+}
+
+std::vector<JobRow> Store::jobs(const JobFilter& f) {
+  std::lock_guard lock(mutex_);
+  std::string sql = std::string("SELECT ") + kJobColumns + " FROM jobs j WHERE j.id > ?1";
+  if (f.status) sql += " AND j.status = ?2";
+  if (f.study) sql += " AND j.id IN (SELECT job_id FROM study_points WHERE study_id = ?3)";
+  sql += " ORDER BY j.id LIMIT ?4";
+  Stmt s(db_, sql.c_str());
+  s.bind(1, f.after_id);
+  if (f.status) s.bind(2, *f.status);
+  if (f.study) s.bind(3, *f.study);
+  s.bind(4, f.limit);
+  std::vector<JobRow> out;
+  while (s.step()) out.push_back(read_job(s));
+  return out;
+}
+
+std::optional<StudyRow> Store::study(std::int64_t id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "SELECT id, hash, doc, mode, created_at FROM studies WHERE id = ?1");
+  s.bind(1, id);
+  if (!s.step()) return std::nullopt;
+  StudyRow r;
+  r.id = s.i64(0);
+  r.hash = s.text(1);
+  r.doc = s.js(2);
+  r.mode = s.text(3);
+  r.created_at = s.f64(4);
+  return r;
+}
+
+std::vector<StudyPointRow> Store::study_points(std::int64_t study_id) {
+  std::lock_guard lock(mutex_);
+  const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + kResultColumns +
+                          " FROM study_points p JOIN jobs j ON j.id = p.job_id LEFT JOIN results r ON r.job_id = j.id"
+                          " WHERE p.study_id = ?1 ORDER BY p.point";
+  Stmt s(db_, sql.c_str());
+  s.bind(1, study_id);
+  std::vector<StudyPointRow> out;
+  while (s.step()) {
+    StudyPointRow row;
+    row.point = static_cast<int>(s.i64(0));
+    row.values = s.js(1);
+    row.job = read_job(s, 2);
+    if (!s.is_null(17)) row.result = read_result(s, 17);
+    out.push_back(std::move(row));
+  }
+  return out;
+}
+
+std::map<std::string, int> Store::study_counts(std::int64_t study_id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_,
+         "SELECT j.status, count(*) FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 "
+         "GROUP BY j.status");
+  s.bind(1, study_id);
+  std::map<std::string, int> out;
+  for (const char* st : kStatuses) out[st] = 0;
+  while (s.step()) out[s.text(0)] = static_cast<int>(s.i64(1));
+  return out;
+}
+
+std::optional<ResultRow> Store::result(std::int64_t job_id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, (std::string("SELECT ") + kResultColumns + " FROM results r WHERE r.job_id = ?1").c_str());
+  s.bind(1, job_id);
+  if (s.step()) return read_result(s);
+  return std::nullopt;
+}
+
+json Store::history(std::int64_t job_id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "SELECT record FROM history WHERE job_id = ?1 ORDER BY step");
+  s.bind(1, job_id);
+  json out = json::array();
+  while (s.step()) out.push_back(s.js(0));
+  return out;
+}
+
+int Store::result_count() {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "SELECT count(*) FROM results");
+  s.step();
+  return static_cast<int>(s.i64(0));
+}
+
+std::optional<Claim> Store::claim(const std::string& owner, double lease_s) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  Stmt pick(db_, "SELECT id, spec_hash, spec, attempts FROM jobs WHERE status = 'queued' ORDER BY id LIMIT 1");
+  if (!pick.step()) return std::nullopt;
+  Claim c;
+  c.job_id = pick.i64(0);
+  c.spec_hash = pick.text(1);
+  c.spec = pick.js(2);
+  c.attempt = static_cast<int>(pick.i64(3)) + 1;
+  c.owner = owner;
+  const double now = clock_.now();
+  Stmt up(db_,
+          "UPDATE jobs SET status = 'running', attempts = ?2, lease_owner = ?3, lease_expires = ?4, progress = 0, "
+          "stage = 'starting', started_at = ?5 WHERE id = ?1 AND status = 'queued'");
+  up.bind(1, c.job_id).bind(2, c.attempt).bind(3, owner).bind(4, now + lease_s).bind(5, now);
+  up.exec();
+  if (sqlite3_changes(db_) != 1) return std::nullopt;
+  Stmt at(db_, "INSERT OR REPLACE INTO attempts(job_id, attempt, owner, started_at) VALUES(?1, ?2, ?3, ?4)");
+  at.bind(1, c.job_id).bind(2, c.attempt).bind(3, owner).bind(4, now);
+  at.exec();
+  tx.commit();
+  return c;
+}
+
+bool Store::heartbeat(const Claim& c, double lease_s, double progress, const std::string& stage) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_,
+         "UPDATE jobs SET lease_expires = ?4, progress = ?5, stage = ?6 "
+         "WHERE id = ?1 AND status = 'running' AND attempts = ?2 AND lease_owner = ?3");
+  s.bind(1, c.job_id).bind(2, c.attempt).bind(3, c.owner).bind(4, clock_.now() + lease_s).bind(5, progress).bind(6, stage);
+  s.exec();
+  return sqlite3_changes(db_) == 1;
+}
+
+namespace {
+
+void finish_attempt(sqlite3* db, const Claim& c, double now, const std::string& outcome, const std::string& detail,
+                    const RunStats& st) {
+  Stmt s(db,
+         "UPDATE attempts SET finished_at = ?3, outcome = ?4, detail = ?5, exit_code = ?6, signal = ?7, wall_s = ?8, "
+         "cpu_s = ?9, max_rss_kb = ?10 WHERE job_id = ?1 AND attempt = ?2");
+  s.bind(1, c.job_id).bind(2, c.attempt).bind(3, now).bind(4, outcome).bind(5, detail).bind(6, st.exit_code)
+      .bind(7, st.signal).bind(8, st.wall_s).bind(9, st.cpu_s).bind(10, st.max_rss_kb);
+  s.exec();
+}
+
+bool lease_holds(sqlite3* db, const Claim& c) {
+  Stmt s(db, "SELECT 1 FROM jobs WHERE id = ?1 AND status = 'running' AND attempts = ?2 AND lease_owner = ?3");
+  s.bind(1, c.job_id).bind(2, c.attempt).bind(3, c.owner);
+  return s.step();
+}
+
+}  // namespace
+
+bool Store::complete(const Claim& c, const ResultRecord& rec) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  if (!lease_holds(db_, c)) return false;
+  {
+    Stmt exists(db_, "SELECT 1 FROM results WHERE job_id = ?1");
+    exists.bind(1, c.job_id);
+    if (exists.step()) return false;  // never store a result twice
+  }
+  const double now = clock_.now();
+  Stmt r(db_,
+         "INSERT INTO results(job_id, attempt, summary, result, h5_path, wall_s, cpu_s, max_rss_kb, exit_code, stored_at) "
+         "VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)");
+  r.bind(1, c.job_id).bind(2, c.attempt).bind(3, rec.summary.dump()).bind(4, rec.result.dump()).bind(5, rec.h5_path)
+      .bind(6, rec.stats.wall_s).bind(7, rec.stats.cpu_s).bind(8, rec.stats.max_rss_kb).bind(9, rec.stats.exit_code)
+      .bind(10, now);
+  r.exec();
+  if (rec.history.is_array()) {
+    for (std::size_t i = 0; i < rec.history.size(); ++i) {
+      Stmt hs(db_, "INSERT INTO history(job_id, step, record) VALUES(?1, ?2, ?3)");
+      hs.bind(1, c.job_id).bind(2, static_cast<std::int64_t>(i)).bind(3, rec.history[i].dump());
+      hs.exec();
+    }
+  }
+  Stmt j(db_,
+         "UPDATE jobs SET status = 'succeeded', progress = 1, stage = 'done', error = '', finished_at = ?2, "
+         "lease_owner = '', lease_expires = 0 WHERE id = ?1");
+  j.bind(1, c.job_id).bind(2, now);
+  j.exec();
+  finish_attempt(db_, c, now, "succeeded", "", rec.stats);
+  tx.commit();
+  return true;
+}
+
+bool Store::fail(const Claim& c, const std::string& error, const RunStats& stats) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  if (!lease_holds(db_, c)) return false;
+  const double now = clock_.now();
+  Stmt j(db_,
+         "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3, lease_owner = '', lease_expires = 0 "
+         "WHERE id = ?1");
+  j.bind(1, c.job_id).bind(2, error).bind(3, now);
+  j.exec();
+  finish_attempt(db_, c, now, "failed", error, stats);
+  tx.commit();
+  return true;
+}
+
+bool Store::release(const Claim& c, const std::string& why) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  if (!lease_holds(db_, c)) return false;
+  Stmt j(db_,
+         "UPDATE jobs SET status = 'queued', attempts = attempts - 1, progress = 0, stage = '', lease_owner = '', "
+         "lease_expires = 0 WHERE id = ?1");
+  j.bind(1, c.job_id);
+  j.exec();
+  Stmt a(db_, "DELETE FROM attempts WHERE job_id = ?1 AND attempt = ?2");
+  a.bind(1, c.job_id).bind(2, c.attempt);
+  a.exec();
+  (void)why;
+  tx.commit();
+  return true;
+}
+
+CancelResult Store::cancel_job(std::int64_t id) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  Stmt s(db_, "SELECT status, attempts FROM jobs WHERE id = ?1");
+  s.bind(1, id);
+  if (!s.step()) return CancelResult::not_found;
+  const std::string status = s.text(0);
+  const auto attempt = s.i64(1);
+  if (is_final_status(status)) return CancelResult::already_final;
+  const double now = clock_.now();
+  Stmt u(db_,
+         "UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = '', lease_expires = 0, "
+         "error = 'cancelled by request' WHERE id = ?1");
+  u.bind(1, id).bind(2, now);
+  u.exec();
+  if (status == "running") {
+    Stmt a(db_,
+           "UPDATE attempts SET outcome = 'cancelled', finished_at = ?3 WHERE job_id = ?1 AND attempt = ?2 AND "
+           "outcome = 'running'");
+    a.bind(1, id).bind(2, attempt).bind(3, now);
+    a.exec();
+  }
+  tx.commit();
+  return CancelResult::cancelled;
+}
+
+int Store::cancel_study(std::int64_t id) {
+  std::vector<std::int64_t> ids;
+  {
+    std::lock_guard lock(mutex_);
+    Stmt s(db_,
+           "SELECT j.id FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 AND "
+           "j.status IN ('queued','running')");
+    s.bind(1, id);
+    while (s.step()) ids.push_back(s.i64(0));
+  }
+  int n = 0;
+  for (auto job_id : ids) n += cancel_job(job_id) == CancelResult::cancelled ? 1 : 0;
+  return n;
+}
+
+int Store::requeue_expired() {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  const double now = clock_.now();
+  int n = 0;
+  {
+    Stmt a(db_,
+           "UPDATE attempts SET outcome = 'lease_expired', finished_at = ?1 WHERE outcome = 'running' AND "
+           "EXISTS (SELECT 1 FROM jobs j WHERE j.id = attempts.job_id AND j.status = 'running' AND "
+           "j.attempts = attempts.attempt AND j.lease_expires < ?1)");
+    a.bind(1, now);
+    a.exec();
+    Stmt f(db_,
+           "UPDATE jobs SET status = 'failed', finished_at = ?1, lease_owner = '', lease_expires = 0, "
+           "error = 'lease expired on every attempt (' || attempts || ' attempts)' "
+           "WHERE status = 'running' AND lease_expires < ?1 AND attempts >= max_attempts");
+    f.bind(1, now);
+    f.exec();
+    n += sqlite3_changes(db_);
+    Stmt q(db_,
+           "UPDATE jobs SET status = 'queued', progress = 0, stage = 'requeued (lease expired)', lease_owner = '', "
+           "lease_expires = 0 WHERE status = 'running' AND lease_expires < ?1");
+    q.bind(1, now);
+    q.exec();
+    n += sqlite3_changes(db_);
+  }
+  tx.commit();
+  return n;
+}
+
+int Store::expire_foreign_leases(const std::string& owner_prefix) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "UPDATE jobs SET lease_expires = 0 WHERE status = 'running' AND substr(lease_owner, 1, ?2) <> ?1");
+  s.bind(1, owner_prefix).bind(2, static_cast<std::int64_t>(owner_prefix.size()));
+  s.exec();
+  return sqlite3_changes(db_);
+}
+
+json Store::attempts(std::int64_t job_id) {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_,
+         "SELECT attempt, owner, started_at, finished_at, outcome, detail, exit_code, signal, wall_s, cpu_s, max_rss_kb "
+         "FROM attempts WHERE job_id = ?1 ORDER BY attempt");
+  s.bind(1, job_id);
+  json out = json::array();
+  while (s.step()) {
+    out.push_back({{"attempt", s.i64(0)}, {"owner", s.text(1)}, {"started_at", s.f64(2)}, {"finished_at", s.f64(3)},
+                   {"outcome", s.text(4)}, {"detail", s.text(5)}, {"exit_code", s.i64(6)}, {"signal", s.i64(7)},
+                   {"wall_s", s.f64(8)}, {"cpu_s", s.f64(9)}, {"max_rss_kb", s.i64(10)}});
+  }
+  return out;
+}
+
+}  // namespace ccmpd::server

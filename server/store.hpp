@@ -1,0 +1,200 @@
+#pragma once
+// The durable state of the study service: one SQLite database (WAL, synchronous=FULL) holding
+// studies, jobs (queued -> running -> succeeded | failed | cancelled), attempts, leases, result
+// summaries and per-step histories. Every state change is one transaction; claims use
+// BEGIN IMMEDIATE so that two connections (or processes) never take the same job.
+//
+// A Store is one connection guarded by a mutex: the HTTP threads share one, each worker opens its
+// own. Nothing here knows about HTTP or processes.
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "clock.hpp"
+#include "error.hpp"
+
+struct sqlite3;
+
+namespace ccmpd::server {
+
+using json = nlohmann::json;
+
+inline constexpr const char* kStatuses[] = {"queued", "running", "succeeded", "failed", "cancelled"};
+bool is_final_status(const std::string& status);
+
+struct JobRow {
+  std::int64_t id = 0;
+  std::string spec_hash;
+  json spec;                 // the resolved spec document
+  std::string scene;
+  std::string status;
+  int attempts = 0;          // claims so far
+  int max_attempts = 3;      // lease expiries tolerated before the job fails
+  double progress = 0.0;     // fraction of the current attempt
+  std::string stage;
+  std::string error;         // why it failed (failed jobs)
+  std::string lease_owner;
+  double lease_expires = 0.0;
+  double created_at = 0.0, started_at = 0.0, finished_at = 0.0;
+};
+
+/// A job taken by a worker: valid while the lease (job id, attempt, owner) holds.
+struct Claim {
+  std::int64_t job_id = 0;
+  int attempt = 0;
+  std::string owner;
+  std::string spec_hash;
+  json spec;
+};
+
+/// Resource use of one attempt's child process (getrusage of the child).
+struct RunStats {
+  double wall_s = 0.0;
+  double cpu_s = 0.0;
+  long max_rss_kb = 0;
+  int exit_code = -1;
+  int signal = 0;
+};
+
+/// What a successful attempt stores.
+struct ResultRecord {
+  json summary;          // e_r, sum_F, sum_abs_F, F_analytical, nodes, ... (see summarise_result)
+  json result;           // the full result document printed by `ccmpd run`
+  std::string h5_path;   // the job's HDF5 file, already renamed into place
+  RunStats stats;
+  json history = json::array();  // per-step records (crack scenes); may be empty
+};
+
+struct ResultRow {
+  std::int64_t job_id = 0;
+  int attempt = 0;
+  json summary;
+  json result;
+  std::string h5_path;
+  RunStats stats;
+  double stored_at = 0.0;
+};
+
+struct StudyRow {
+  std::int64_t id = 0;
+  std::string hash;
+  json doc;              // the study document as submitted (base, sweep, mode, ...)
+  std::string mode;
+  double created_at = 0.0;
+};
+
+/// One point of a study joined with its job and, when present, its result.
+struct StudyPointRow {
+  int point = 0;
+  json values;           // {pointer: value} of this point
+  JobRow job;
+  std::optional<ResultRow> result;
+};
+
+/// A job to create: the spec's hash and resolved document.
+struct NewJob {
+  std::string spec_hash;
+  json spec;
+  std::string scene;
+};
+
+struct StudyPointInput {
+  json values;
+  NewJob job;
+};
+
+struct SubmitOutcome {
+  std::int64_t id = 0;
+  std::string status;
+  bool existing = false;  // an equal job (or study) was already there
+};
+
+enum class CancelResult { not_found, cancelled, already_final };
+
+struct JobFilter {
+  std::optional<std::string> status;
+  std::optional<std::int64_t> study;
+  std::int64_t after_id = 0;  // keyset cursor: jobs with id > after_id
+  int limit = 50;
+};
+
+class Store {
+ public:
+  /// Opens (and creates or migrates) the database at path.
+  static Outcome<std::unique_ptr<Store>> open(const std::string& path, const Clock& clock);
+  ~Store();
+  Store(const Store&) = delete;
+  Store& operator=(const Store&) = delete;
+
+  /// True when a trivial query succeeds (GET /v1/health).
+  bool healthy();
+
+  /// Creates a queued job, or (unless force) returns the live job (queued, running or succeeded)
+  /// with the same spec hash.
+  SubmitOutcome submit_job(const NewJob& job, bool force, int max_attempts = 3);
+
+  /// Creates a study and its points in one transaction; each point reuses a live job with the same
+  /// hash unless force. Unless force, an identical study (same hash) is returned instead.
+  SubmitOutcome submit_study(const std::string& hash, const json& doc, const std::string& mode,
+                             const std::vector<StudyPointInput>& points, bool force, int max_attempts = 3);
+
+  std::optional<JobRow> job(std::int64_t id);
+  std::vector<JobRow> jobs(const JobFilter& filter);
+  std::optional<StudyRow> study(std::int64_t id);
+  std::vector<StudyPointRow> study_points(std::int64_t study_id);
+  std::map<std::string, int> study_counts(std::int64_t study_id);
+  std::optional<ResultRow> result(std::int64_t job_id);
+  json history(std::int64_t job_id);
+  int result_count();
+
+  /// Takes the oldest queued job (BEGIN IMMEDIATE): status running, attempts + 1, a lease of
+  /// lease_s seconds for owner, an attempts row.
+  std::optional<Claim> claim(const std::string& owner, double lease_s);
+
+  /// Extends the lease and records progress. False when the lease is lost (the job was cancelled
+  /// or requeued): the worker must stop and store nothing.
+  bool heartbeat(const Claim& claim, double lease_s, double progress, const std::string& stage);
+
+  /// Stores the result and marks the job succeeded, atomically, if the lease still holds and no
+  /// result is stored yet. False otherwise (nothing changed).
+  bool complete(const Claim& claim, const ResultRecord& record);
+
+  /// Marks the job failed (if the lease holds).
+  bool fail(const Claim& claim, const std::string& error, const RunStats& stats);
+
+  /// Gives a job back to the queue (worker shutdown): status queued, the attempt not counted.
+  bool release(const Claim& claim, const std::string& why);
+
+  CancelResult cancel_job(std::int64_t id);
+  /// Cancels every queued or running job of the study; returns how many.
+  int cancel_study(std::int64_t id);
+
+  /// Requeues running jobs whose lease expired before now (failing those out of attempts).
+  /// Returns how many jobs were requeued or failed.
+  int requeue_expired();
+
+  /// Ends the leases of running jobs not owned under owner_prefix (a restart: the data directory
+  /// lock proves their owners are gone), so that requeue_expired() takes them at once.
+  int expire_foreign_leases(const std::string& owner_prefix);
+
+  /// Attempts of a job, oldest first, as JSON rows.
+  json attempts(std::int64_t job_id);
+
+ private:
+  Store(sqlite3* db, const Clock& clock);
+  void migrate();
+  std::optional<std::int64_t> live_job_by_hash(const std::string& hash);
+  std::int64_t insert_job(const NewJob& job, int max_attempts);
+
+  sqlite3* db_;
+  const Clock& clock_;
+  std::mutex mutex_;
+};
+
+}  // namespace ccmpd::server

@@ -1,0 +1,187 @@
+#include "sweep.hpp"
+
+#include <set>
+#include <utility>
+
+#include "spec.hpp"
+
+namespace ccmpd::server {
+
+std::string escape_pointer_token(const std::string& token) {
+  std::string out;
+  for (char ch : token) {
+    if (ch == '~') out += "~0";
+    else if (ch == '/') out += "~1";
+    else out += ch;
+  }
+  return out;
+}
+
+namespace {
+
+Error invalid(std::string pointer, std::string reason) { return Error{std::move(pointer), std::move(reason), ErrorKind::invalid_spec}; }
+
+std::string sweep_pointer(const std::string& key) { return "/sweep/" + escape_pointer_token(key); }
+
+/// Writes value at pointer into doc (null removes the key).
+bool apply(json& doc, const std::string& pointer, const json& value, std::string& why) {
+  try {
+    const json::json_pointer ptr(pointer);
+    if (value.is_null()) {
+      if (doc.contains(ptr)) {
+        json& parent = doc[ptr.parent_pointer()];
+        const std::string last = ptr.back();
+        if (parent.is_object()) parent.erase(last);
+        else if (parent.is_array()) parent.erase(static_cast<std::size_t>(std::stoul(last)));
+      }
+      return true;
+    }
+    doc[ptr] = value;
+    return true;
+  } catch (const std::exception& e) {
+    why = e.what();
+    return false;
+  }
+}
+
+}  // namespace
+
+Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max_points) {
+  std::vector<Error> errors;
+  if (!study.is_object()) return invalid("", "a study must be a JSON object with base, sweep and mode");
+  for (const auto& [key, value] : study.items()) {
+    if (key != "base" && key != "sweep" && key != "mode" && key != "name" && key != "description")
+      errors.push_back(invalid("/" + escape_pointer_token(key), "unknown key (allowed: base, sweep, mode, name, description)"));
+  }
+  if (!study.contains("base")) errors.push_back(invalid("/base", "missing: the base spec"));
+  else if (!study["base"].is_object()) errors.push_back(invalid("/base", "must be a spec object"));
+  std::string mode = "product";
+  if (study.contains("mode")) {
+    if (!study["mode"].is_string() || (study["mode"] != "product" && study["mode"] != "zip"))
+      errors.push_back(invalid("/mode", "must be \"product\" or \"zip\""));
+    else mode = study["mode"].get<std::string>();
+  }
+  if (study.contains("name") && !study["name"].is_string()) errors.push_back(invalid("/name", "must be a string"));
+  json sweep = json::object();
+  if (study.contains("sweep")) {
+    if (!study["sweep"].is_object()) errors.push_back(invalid("/sweep", "must be an object of JSON Pointer -> array of values"));
+    else sweep = study["sweep"];
+  }
+  for (const auto& [key, values] : sweep.items()) {
+    if (key.empty() || key[0] != '/') {
+      errors.push_back(invalid(sweep_pointer(key), "the key must be a JSON Pointer into the base spec, e.g. \"/grid/dx\""));
+      continue;
+    }
+    try {
+      (void)json::json_pointer(key);
+    } catch (const std::exception& e) {
+      errors.push_back(invalid(sweep_pointer(key), std::string("not a valid JSON Pointer: ") + e.what()));
+      continue;
+    }
+    if (!values.is_array() || values.empty())
+      errors.push_back(invalid(sweep_pointer(key), "must be a non-empty array of values"));
+  }
+  if (!errors.empty()) return errors;
+
+  std::vector<std::string> keys;
+  std::vector<std::size_t> sizes;
+  for (const auto& [key, values] : sweep.items()) {
+    keys.push_back(key);
+    sizes.push_back(values.size());
+  }
+  std::size_t count = 1;
+  if (mode == "zip" && !keys.empty()) {
+    count = sizes.front();
+    for (std::size_t k = 1; k < keys.size(); ++k) {
+      if (sizes[k] != count)
+        errors.push_back(invalid(sweep_pointer(keys[k]), "zip needs lists of equal length: " + std::to_string(sizes[k]) +
+                                                             " values here, " + std::to_string(count) + " at " +
+                                                             sweep_pointer(keys.front())));
+    }
+    if (!errors.empty()) return errors;
+  } else {
+    for (auto n : sizes) {
+      if (count > max_points) break;
+      count *= n;
+    }
+  }
+  if (count > max_points)
+    return invalid("/sweep", "the sweep has " + std::to_string(count) + " points or more; at most " +
+                                 std::to_string(max_points) + " are allowed");
+
+  std::vector<SweepPoint> points;
+  points.reserve(count);
+  for (std::size_t p = 0; p < count; ++p) {
+    SweepPoint point;
+    point.values = json::object();
+    point.spec = study["base"];
+    // product: the last key (in key order) varies fastest; zip: index p in every list.
+    std::size_t rest = p;
+    std::vector<std::size_t> index(keys.size());
+    for (std::size_t k = keys.size(); k-- > 0;) {
+      if (mode == "zip") index[k] = p;
+      else { index[k] = rest % sizes[k]; rest /= sizes[k]; }
+    }
+    for (std::size_t k = 0; k < keys.size(); ++k) {
+      const json& value = sweep[keys[k]][index[k]];
+      point.values[keys[k]] = value;
+      std::string why;
+      if (!apply(point.spec, keys[k], value, why))
+        errors.push_back(invalid(sweep_pointer(keys[k]) + "/" + std::to_string(index[k]),
+                                 "cannot write this value into the base spec: " + why));
+    }
+    points.push_back(std::move(point));
+  }
+  if (!errors.empty()) return errors;
+  return points;
+}
+
+Outcome<NewJob> prepare_job(const json& spec_doc) {
+  auto spec = parse_spec(spec_doc);
+  if (!spec) return spec.errors();
+  NewJob job;
+  job.spec = spec->doc;
+  job.spec_hash = spec_hash(*spec);
+  job.scene = spec->scene;
+  return job;
+}
+
+Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) {
+  auto expanded = expand_sweep(study, max_points);
+  if (!expanded) return expanded.errors();
+  PreparedStudy out;
+  out.mode = study.value("mode", "product");
+  std::vector<Error> errors;
+  std::set<std::pair<std::string, std::string>> seen;
+  std::string hash_input = out.mode + "\n";
+  const auto& points = *expanded;
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    auto job = prepare_job(points[i].spec);
+    if (!job) {
+      for (const auto& e : job.errors()) {
+        // Name the study's own pointer: the swept value if the error lies under a swept key.
+        std::string where = "/base" + e.pointer;
+        for (const auto& [key, value] : points[i].values.items()) {
+          if (e.pointer == key || e.pointer.rfind(key + "/", 0) == 0) {
+            const auto& list = study["sweep"][key];
+            std::size_t idx = 0;
+            while (idx < list.size() && list[idx] != value) ++idx;
+            where = sweep_pointer(key) + "/" + std::to_string(idx);
+            break;
+          }
+        }
+        if (!seen.insert({where, e.reason}).second) continue;
+        std::string values_text = points[i].values.dump();
+        errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text + ": " + e.pointer + ": " + e.reason));
+      }
+      continue;
+    }
+    hash_input += points[i].values.dump() + " " + job->spec_hash + "\n";
+    out.points.push_back({points[i].values, std::move(*job)});
+  }
+  if (!errors.empty()) return errors;
+  out.hash = sha256_hex(hash_input);
+  return out;
+}
+
+}  // namespace ccmpd::server

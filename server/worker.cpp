@@ -1,0 +1,293 @@
+#include "worker.hpp"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "spec.hpp"
+
+namespace ccmpd::server {
+
+json summarise_result(const json& r) {
+  json s = json::object();
+  for (const char* key : {"scene", "nodes", "pd_nodes", "horizon", "m", "dx", "sum_F", "sum_abs_F", "e_r",
+                          "F_analytical", "gamma", "timings"}) {
+    if (r.contains(key)) s[key] = r[key];
+  }
+  return s;
+}
+
+bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
+                         std::vector<int>& kind) {
+  std::istringstream in(text);
+  std::string line;
+  if (!std::getline(in, line)) return false;  // header
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    std::vector<std::string> cells;
+    std::stringstream ls(line);
+    std::string cell;
+    while (std::getline(ls, cell, ',')) cells.push_back(cell);
+    if (cells.size() != static_cast<std::size_t>(2 + 2 * dim)) return false;
+    try {
+      for (int k = 0; k < dim; ++k) coords.push_back(std::stod(cells[1 + k]));
+      kind.push_back(cells[1 + dim] == "PD" ? 1 : 0);
+      for (int k = 0; k < dim; ++k) forces.push_back(std::stod(cells[2 + dim + k]));
+    } catch (const std::exception&) {
+      return false;
+    }
+  }
+  return true;
+}
+
+namespace {
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return {};
+  std::stringstream buf;
+  buf << in.rdbuf();
+  return buf.str();
+}
+
+std::string last_lines(const std::string& text, std::size_t n) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '[') continue;  // progress lines
+    lines.push_back(line);
+  }
+  std::string out;
+  for (std::size_t i = lines.size() > n ? lines.size() - n : 0; i < lines.size(); ++i) out += (out.empty() ? "" : "\n") + lines[i];
+  return out;
+}
+
+/// Heartbeats the lease and forwards progress while the child runs.
+class LeaseWatcher final : public ChildWatcher {
+ public:
+  LeaseWatcher(Store& store, const Claim& claim, const WorkerConfig& config, const std::atomic<bool>& stopping)
+      : store_(store), claim_(claim), config_(config), stopping_(stopping) {}
+  void on_stderr_line(const std::string& line) override {
+    double f = 0;
+    std::string stage;
+    if (parse_progress_line(line, f, stage)) { fraction_ = f; stage_ = stage; dirty_ = true; }
+  }
+  bool keep_going() override {
+    if (stopping_.load()) return false;
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_ >= std::chrono::duration<double>(config_.heartbeat_s) || (dirty_ && now - last_ > std::chrono::milliseconds(250))) {
+      last_ = now;
+      dirty_ = false;
+      try {
+        lost_ = !store_.heartbeat(claim_, config_.lease_s, fraction_, stage_);
+      } catch (const std::exception&) {
+        // The store is briefly unavailable: keep running; the lease has slack.
+      }
+    }
+    return !lost_;
+  }
+  bool lost() const { return lost_; }
+
+ private:
+  Store& store_;
+  const Claim& claim_;
+  const WorkerConfig& config_;
+  const std::atomic<bool>& stopping_;
+  double fraction_ = 0.0;
+  std::string stage_ = "running";
+  bool dirty_ = false;
+  bool lost_ = false;
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+std::string describe_failure(const ChildResult& r, const Limits& limits) {
+  const std::string tail = last_lines(r.err_tail, 6);
+  if (!r.started) return "could not start the engine: " + r.start_error;
+  if (r.timed_out) return "wall-time limit of " + std::to_string(limits.wall_s) + " s exceeded; killed";
+  if (r.output_overflow) return "the engine printed more than the output limit; killed";
+  if (r.signal != 0) {
+    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + strsignal(r.signal) + ")";
+    if (r.signal == SIGXCPU) what += ": CPU-time limit exceeded";
+    else if (limits.memory_bytes > 0 && (r.signal == SIGABRT || r.signal == SIGSEGV || r.signal == SIGKILL))
+      what += "; the memory limit is " + std::to_string(limits.memory_bytes >> 20) + " MiB";
+    return what + (tail.empty() ? "" : ": " + tail);
+  }
+  switch (r.exit_code) {
+    case 2: return "invalid spec: " + tail;
+    case 3: return "refused (resources): " + tail;
+    default: return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
+  }
+}
+
+RunStats stats_of(const ChildResult& r) {
+  RunStats s;
+  s.wall_s = r.wall_s;
+  s.cpu_s = r.cpu_s;
+  s.max_rss_kb = r.max_rss_kb;
+  s.exit_code = r.exit_code;
+  s.signal = r.signal;
+  return s;
+}
+
+}  // namespace
+
+ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& stopping) {
+  namespace fs = std::filesystem;
+  const std::string dir = config_.work_dir + "/j" + std::to_string(claim.job_id) + ".a" + std::to_string(claim.attempt);
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+  fs::create_directories(dir, ec);
+  const std::string spec_path = dir + "/spec.json";
+  {
+    std::ofstream out(spec_path);
+    out << claim.spec.dump(2) << "\n";
+    if (!out) {
+      store_.fail(claim, "cannot write " + spec_path, {});
+      return ExecOutcome::failed;
+    }
+  }
+  LaunchSpec launch;
+  launch.argv = {config_.engine, "run", spec_path, "--out", dir + "/out"};
+  launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
+  launch.limits = config_.limits;
+  LeaseWatcher watcher(store_, claim, config_, stopping);
+  const ChildResult child = launcher_.run(launch, watcher);
+  const RunStats stats = stats_of(child);
+  auto cleanup = [&]() { fs::remove_all(dir, ec); };
+
+  if (stopping.load() && child.stopped) {
+    store_.release(claim, "worker shutting down");
+    cleanup();
+    return ExecOutcome::released;
+  }
+  if (watcher.lost() || child.stopped) {
+    cleanup();
+    return ExecOutcome::lost;
+  }
+  const bool exited_ok = child.started && child.signal == 0 && child.exit_code == 0 && !child.timed_out &&
+                         !child.output_overflow;
+  if (!exited_ok) {
+    store_.fail(claim, describe_failure(child, config_.limits), stats);
+    cleanup();
+    return ExecOutcome::failed;
+  }
+  json result = json::parse(child.out, nullptr, false);
+  if (result.is_discarded() || !result.is_object()) {
+    store_.fail(claim, "the engine's output is not a JSON document", stats);
+    cleanup();
+    return ExecOutcome::failed;
+  }
+  ResultFile file;
+  file.job_id = claim.job_id;
+  file.attempt = claim.attempt;
+  file.spec = claim.spec;
+  file.spec_hash = result.value("spec_sha256", claim.spec_hash);
+  file.code_version = result.value("code_version", std::string(code_version()));
+  file.result = result;
+  file.summary = summarise_result(result);
+  file.stats = stats;
+  file.dim = result.contains("sum_F") && result["sum_F"].is_array() ? static_cast<int>(result["sum_F"].size()) : 1;
+  file.history = result.contains("history") && result["history"].is_array() ? result["history"] : json::array();
+  const std::string csv = read_text(dir + "/out/reactions.csv");
+  if (!csv.empty() && !parse_reactions_csv(csv, file.dim, file.coordinates, file.reactions, file.kind)) {
+    file.coordinates.clear();
+    file.reactions.clear();
+    file.kind.clear();
+  }
+  auto written = writer_.write(file);
+  if (!written) {
+    store_.fail(claim, "cannot store the result: " + format_errors(written.errors()), stats);
+    cleanup();
+    return ExecOutcome::failed;
+  }
+  ResultRecord record;
+  record.summary = file.summary;
+  record.result = result;
+  record.h5_path = *written;
+  record.stats = stats;
+  record.history = file.history;
+  const bool stored = store_.complete(claim, record);
+  if (!stored) writer_.discard(*written);  // lease lost meanwhile: the file is not this job's result
+  cleanup();
+  return stored ? ExecOutcome::succeeded : ExecOutcome::lost;
+}
+
+WorkerPool::WorkerPool(std::string db_path, Launcher& launcher, ResultWriter& writer, const Clock& clock,
+                       WorkerConfig config, int workers, std::string owner_prefix)
+    : db_path_(std::move(db_path)), launcher_(launcher), writer_(writer), clock_(clock), config_(std::move(config)),
+      workers_(std::max(1, workers)), owner_prefix_(std::move(owner_prefix)) {}
+
+WorkerPool::~WorkerPool() { stop(); }
+
+void WorkerPool::start() {
+  stopping_ = false;
+  for (int i = 0; i < workers_; ++i) threads_.emplace_back([this, i] { work(i); });
+  threads_.emplace_back([this] { reap(); });
+}
+
+void WorkerPool::stop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  wake_.notify_all();
+  for (auto& t : threads_)
+    if (t.joinable()) t.join();
+  threads_.clear();
+}
+
+void WorkerPool::notify() { wake_.notify_all(); }
+
+void WorkerPool::work(int index) {
+  auto opened = Store::open(db_path_, clock_);
+  if (!opened) {
+    std::fprintf(stderr, "ccmpd: worker %d: %s\n", index, format_errors(opened.errors()).c_str());
+    return;
+  }
+  Store& store = **opened;
+  JobExecutor executor(store, launcher_, writer_, clock_, config_);
+  const std::string owner = owner_prefix_ + "/w" + std::to_string(index);
+  while (!stopping_.load()) {
+    std::optional<Claim> claim;
+    try {
+      claim = store.claim(owner, config_.lease_s);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "ccmpd: worker %d: claim: %s\n", index, e.what());
+    }
+    if (!claim) {
+      std::unique_lock lock(mutex_);
+      wake_.wait_for(lock, std::chrono::milliseconds(500), [this] { return stopping_.load(); });
+      continue;
+    }
+    ++running_;
+    try {
+      executor.execute(*claim, stopping_);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "ccmpd: worker %d: job %lld: %s\n", index, static_cast<long long>(claim->job_id), e.what());
+    }
+    --running_;
+  }
+}
+
+void WorkerPool::reap() {
+  auto opened = Store::open(db_path_, clock_);
+  if (!opened) return;
+  Store& store = **opened;
+  while (!stopping_.load()) {
+    try {
+      if (store.requeue_expired() > 0) wake_.notify_all();
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "ccmpd: reaper: %s\n", e.what());
+    }
+    std::unique_lock lock(mutex_);
+    wake_.wait_for(lock, std::chrono::milliseconds(1000), [this] { return stopping_.load(); });
+  }
+}
+
+}  // namespace ccmpd::server

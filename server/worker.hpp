@@ -1,0 +1,88 @@
+#pragma once
+// Workers: claim a job from the store, run it in a child process (`ccmpd run SPEC --out DIR`),
+// heartbeat the lease while it runs (progress comes from the child's "[ 30%] stage" lines), then
+// write the HDF5 file and mark the job succeeded in one transaction. A lost lease (cancel, or the
+// lease expired and the job went to another worker) kills the child and stores nothing.
+#include <atomic>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "clock.hpp"
+#include "h5_result.hpp"
+#include "launcher.hpp"
+#include "store.hpp"
+
+namespace ccmpd::server {
+
+struct WorkerConfig {
+  std::string work_dir;        // per-attempt scratch directories
+  std::string engine;          // the ccmpd executable the children run
+  double lease_s = 30.0;
+  double heartbeat_s = 1.0;
+  Limits limits{3600.0, 0.0, std::size_t(8) << 30};
+  int threads_per_job = 1;     // OMP_NUM_THREADS of the children
+};
+
+/// The summary kept in the store and shown in study listings: e_r, sum_F, sum_abs_F, F_analytical,
+/// nodes, pd_nodes, horizon, m, dx, gamma, timings.
+json summarise_result(const json& result);
+
+/// reactions.csv (node, coordinates, kind, F components) back into per-node arrays.
+bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
+                         std::vector<int>& kind);
+
+enum class ExecOutcome { succeeded, failed, lost, released };
+
+/// Runs one claimed job to its end.
+class JobExecutor {
+ public:
+  JobExecutor(Store& store, Launcher& launcher, ResultWriter& writer, const Clock& clock, WorkerConfig config)
+      : store_(store), launcher_(launcher), writer_(writer), clock_(clock), config_(std::move(config)) {}
+  ExecOutcome execute(const Claim& claim, const std::atomic<bool>& stopping);
+
+ private:
+  Store& store_;
+  Launcher& launcher_;
+  ResultWriter& writer_;
+  const Clock& clock_;
+  WorkerConfig config_;
+};
+
+/// N worker threads, each with its own store connection, plus a reaper that requeues jobs whose
+/// lease expired.
+class WorkerPool {
+ public:
+  WorkerPool(std::string db_path, Launcher& launcher, ResultWriter& writer, const Clock& clock, WorkerConfig config,
+             int workers, std::string owner_prefix);
+  ~WorkerPool();
+  void start();
+  /// Kills running children, gives their jobs back to the queue, joins the threads.
+  void stop();
+  /// Wakes idle workers (a job was submitted).
+  void notify();
+  int running() const { return running_.load(); }
+  int size() const { return workers_; }
+
+ private:
+  void work(int index);
+  void reap();
+
+  std::string db_path_;
+  Launcher& launcher_;
+  ResultWriter& writer_;
+  const Clock& clock_;
+  WorkerConfig config_;
+  int workers_;
+  std::string owner_prefix_;
+  std::atomic<bool> stopping_{false};
+  std::atomic<int> running_{0};
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::vector<std::thread> threads_;
+};
+
+}  // namespace ccmpd::server
