@@ -17,3 +17,6 @@ target_link_libraries(ccmpd_solver PUBLIC nlohmann_json::nlohmann_json Eigen3::E
 if(OpenMP_CXX_FOUND)
   target_link_libraries(ccmpd_solver PUBLIC OpenMP::OpenMP_CXX)
 endif()
+
+# Issue 7: Hex8 FEM + 3D state-based PD, graded hex meshes, the brokenshire scene.
+target_sources(ccmpd_solver PRIVATE mesh3d.cpp state_based_3d.cpp)
