@@ -7,6 +7,8 @@
 #include <filesystem>
 #include <sstream>
 
+#include "hdf5_output.hpp"
+
 namespace ccmpd::cli {
 
 bool RealDisk::write_file(const std::string& path, const std::string& text, std::string& err) {
@@ -90,6 +92,11 @@ Outcome<bool> write_outputs(Disk& disk, const std::string& dir, const Result& re
     return Error{"", err, ErrorKind::io};
   if (!result.node_out_of_balance.empty() && !disk.write_file(dir + "/out_of_balance.csv", out_of_balance_csv(result, spec.dim), err))
     return Error{"", err, ErrorKind::io};
+  // Stepped (crack) runs: HDF5 run file + XDMF sidecar (solver/hdf5_output.hpp).
+  if (!result.snapshots.empty()) {
+    auto h5 = write_run_hdf5(dir, result, spec);
+    if (!h5) return h5.errors();
+  }
   // result.json last: its presence marks a complete output directory.
   if (!disk.write_file(dir + "/result.json", doc.dump(2) + "\n", err)) return Error{"", err, ErrorKind::io};
   return true;

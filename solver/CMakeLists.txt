@@ -10,6 +10,12 @@ add_library(ccmpd_solver STATIC
   bar1d.cpp
   partial_area.cpp
   plate2d.cpp
+  sparse_solver.cpp
+  constraints.cpp
+  state_based.cpp
+  pddo.cpp
+  three_point_bending.cpp
+  hdf5_output.cpp
 )
 target_include_directories(ccmpd_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_solver PUBLIC nlohmann_json::nlohmann_json Eigen3::Eigen
@@ -20,3 +26,11 @@ endif()
 
 # Issue 7: Hex8 FEM + 3D state-based PD, graded hex meshes, the brokenshire scene.
 target_sources(ccmpd_solver PRIVATE mesh3d.cpp state_based_3d.cpp)
+
+# Issue 4: UMFPACK (64-bit, SuiteSparse 5.12; BLAS through the libblas.so.3 alternative =
+# OpenBLAS here, checked at run time by blas_in_use()) and the HDF5 C API for run files.
+find_library(CCMPD_UMFPACK_LIB umfpack REQUIRED)
+find_path(CCMPD_SUITESPARSE_INCLUDE umfpack.h PATH_SUFFIXES suitesparse REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+target_include_directories(ccmpd_solver PRIVATE ${CCMPD_SUITESPARSE_INCLUDE} ${HDF5_INCLUDE_DIRS})
+target_link_libraries(ccmpd_solver PRIVATE ${CCMPD_UMFPACK_LIB} ${HDF5_C_LIBRARIES} ${CMAKE_DL_LIBS})

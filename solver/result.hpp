@@ -21,6 +21,16 @@ struct InterfaceReport {
   nlohmann::json extra = nlohmann::json::object();  // scene-specific additions
 };
 
+/// Node fields at one load step, kept for the HDF5 run file (issue 4); not printed.
+struct FieldSnapshot {
+  int step = 0;
+  double load = 0.0;
+  std::vector<double> displacement;  // dim values per node
+  std::vector<double> damage;        // 1 - intact/initial bond area, per node
+  std::vector<double> d2;            // D^2(u) (90), per node
+  std::vector<int> node_kind;        // 0 FEM, 1 PD
+};
+
 struct Timings {
   double assemble_s = 0.0;  // building the operator (or, matrix-free, evaluating K u)
   double total_s = 0.0;
@@ -50,6 +60,8 @@ struct Result {
   std::vector<double> reactions;    // dim values per node, F = K u
   std::vector<double> node_out_of_balance;  // dim values per node: share of sum F (plate2d); may be empty
   std::vector<int> node_kind;       // 0 FEM, 1 PD
+  std::vector<FieldSnapshot> snapshots;  // per-step node fields for the HDF5 run file (crack scenes)
+  std::vector<long long> cells;          // 4 node indices per quad cell (XDMF topology); may be empty
 };
 
 /// The result document: the contract's keys plus the resolved spec, its SHA-256 and the code version.

@@ -2,6 +2,7 @@
 
 #include "bar1d.hpp"
 #include "plate2d.hpp"
+#include "three_point_bending.hpp"
 
 namespace ccmpd {
 
@@ -9,6 +10,7 @@ const std::vector<Scene>& all_scenes() {
   static const std::vector<Scene> table = {
       {"bar1d", 1, &bar1d::check, &bar1d::run},
       {"plate2d", 2, &plate2d::check, &plate2d::run},
+      {"three_point_bending", 2, &three_point_bending::check, &three_point_bending::run},
   };
   return table;
 }

@@ -1,0 +1,25 @@
+#pragma once
+// The HDF5 run file of a stepped (crack) run and its XDMF sidecar (ParaView: open run.xdmf).
+//   /spec                      resolved spec (JSON text, attribute "sha256")
+//   /code_version              string
+//   /history/<key>             one dataset per numeric history key, one entry per step
+//                              (objects flattened: e_r/scheme1 -> e_r_scheme1; arrays -> steps x k)
+//   /mesh/coordinates          nodes x 2
+//   /mesh/cells                cells x 4 (quadrilaterals, node indices)
+//   /steps/<NNNNNN>/displacement  nodes x 3 (z = 0, so that ParaView sees a vector)
+//   /steps/<NNNNNN>/damage, node_type, D2   nodes
+#include <string>
+
+#include "error.hpp"
+#include "result.hpp"
+#include "spec.hpp"
+
+namespace ccmpd {
+
+/// Writes dir/run.h5 and dir/run.xdmf (each through a temporary file and a rename).
+Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const Spec& spec);
+
+/// The XDMF document for the snapshots of `result`, pointing into `h5_name`.
+std::string run_xdmf(const Result& result, const std::string& h5_name);
+
+}  // namespace ccmpd

@@ -1,0 +1,132 @@
+#include "sparse_solver.hpp"
+
+#include <dlfcn.h>
+#include <umfpack.h>
+
+#include <chrono>
+#include <cmath>
+
+namespace ccmpd {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+std::string umfpack_status(long status) {
+  switch (status) {
+    case UMFPACK_WARNING_singular_matrix: return "matrix is singular";
+    case UMFPACK_ERROR_out_of_memory: return "out of memory";
+    case UMFPACK_ERROR_invalid_matrix: return "invalid matrix";
+    case UMFPACK_ERROR_different_pattern: return "pattern changed";
+    default: return "UMFPACK status " + std::to_string(status);
+  }
+}
+}  // namespace
+
+SparseLU::SparseLU(SolverOptions options) : options_(options) {}
+
+SparseLU::~SparseLU() {
+  if (numeric_ != nullptr) umfpack_dl_free_numeric(&numeric_);
+  if (symbolic_ != nullptr) umfpack_dl_free_symbolic(&symbolic_);
+}
+
+Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
+  if (K.rows() != K.cols()) return Error{"", "the matrix is not square", ErrorKind::internal};
+  if (!K.isCompressed()) return Error{"", "the matrix is not compressed", ErrorKind::internal};
+  const auto n = static_cast<long>(K.rows());
+  const auto nnz = static_cast<std::size_t>(K.nonZeros());
+  // The CSR arrays of K are the CSC arrays of K^T: UMFPACK factorizes K^T and solves with
+  // UMFPACK_At, which gives K x = b without a transpose copy.
+  bool same = symbolic_ != nullptr && Ap_.size() == static_cast<std::size_t>(n + 1) && Ai_.size() == nnz;
+  const int* op = K.outerIndexPtr();
+  const int* ip = K.innerIndexPtr();
+  if (same) {
+    for (long k = 0; k <= n && same; ++k) same = Ap_[static_cast<std::size_t>(k)] == op[k];
+    for (std::size_t k = 0; k < nnz && same; ++k) same = Ai_[k] == ip[k];
+  }
+  double control[UMFPACK_CONTROL], info[UMFPACK_INFO];
+  umfpack_dl_defaults(control);
+  control[UMFPACK_IRSTEP] = 0;
+  if (options_.metis_ordering) control[UMFPACK_ORDERING] = UMFPACK_ORDERING_METIS;
+  if (numeric_ != nullptr) umfpack_dl_free_numeric(&numeric_);
+  stats_.reused_symbolic = same;
+  stats_.analyse_s = 0.0;
+  if (!same) {
+    if (symbolic_ != nullptr) umfpack_dl_free_symbolic(&symbolic_);
+    Ap_.assign(op, op + n + 1);
+    Ai_.assign(ip, ip + nnz);
+    const auto t0 = Clock::now();
+    const long st = umfpack_dl_symbolic(n, n, Ap_.data(), Ai_.data(), K.valuePtr(), &symbolic_, control, info);
+    stats_.analyse_s = since(t0);
+    if (st != UMFPACK_OK) {
+      symbolic_ = nullptr;
+      return Error{"", "symbolic analysis failed: " + umfpack_status(st), ErrorKind::numerical};
+    }
+  }
+  const auto t1 = Clock::now();
+  const long st = umfpack_dl_numeric(Ap_.data(), Ai_.data(), K.valuePtr(), symbolic_, &numeric_, control, info);
+  stats_.factor_s = since(t1);
+  stats_.rcond = info[UMFPACK_RCOND];
+  if (st != UMFPACK_OK) {
+    if (numeric_ != nullptr) umfpack_dl_free_numeric(&numeric_);
+    numeric_ = nullptr;
+    return Error{"", "numeric factorization failed: " + umfpack_status(st) + " (rcond " + format_number(stats_.rcond) + ")",
+                 ErrorKind::numerical};
+  }
+  K_ = &K;
+  return true;
+}
+
+double relative_residual(const CsrMatrix& K, const std::vector<double>& x, const std::vector<double>& b) {
+  Eigen::Map<const Eigen::VectorXd> X(x.data(), static_cast<Eigen::Index>(x.size()));
+  Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
+  const Eigen::VectorXd r = K * X - B;
+  const double nb = B.norm();
+  return nb > 0.0 ? r.norm() / nb : r.norm();
+}
+
+Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
+  if (numeric_ == nullptr || K_ == nullptr) return Error{"", "solve before factorize", ErrorKind::internal};
+  if (b.size() != static_cast<std::size_t>(K_->rows())) return Error{"", "right-hand side has the wrong size", ErrorKind::internal};
+  double control[UMFPACK_CONTROL], info[UMFPACK_INFO];
+  umfpack_dl_defaults(control);
+  control[UMFPACK_IRSTEP] = 0;
+  const auto t0 = Clock::now();
+  std::vector<double> x(b.size(), 0.0);
+  auto one = [&](const double* rhs, double* out) {
+    return umfpack_dl_solve(UMFPACK_At, Ap_.data(), Ai_.data(), K_->valuePtr(), out, rhs, numeric_, control, info);
+  };
+  long st = one(b.data(), x.data());
+  if (st != UMFPACK_OK) return Error{"", "solve failed: " + umfpack_status(st), ErrorKind::numerical};
+  stats_.refinements = 0;
+  stats_.residual = relative_residual(*K_, x, b);
+  Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
+  std::vector<double> r(b.size()), d(b.size());
+  while (stats_.residual > options_.residual_tol && stats_.refinements < options_.max_refinements) {
+    Eigen::Map<Eigen::VectorXd> R(r.data(), static_cast<Eigen::Index>(r.size()));
+    Eigen::Map<const Eigen::VectorXd> X(x.data(), static_cast<Eigen::Index>(x.size()));
+    R = B - (*K_) * X;
+    st = one(r.data(), d.data());
+    if (st != UMFPACK_OK) return Error{"", "refinement solve failed: " + umfpack_status(st), ErrorKind::numerical};
+    for (std::size_t k = 0; k < x.size(); ++k) x[k] += d[k];
+    ++stats_.refinements;
+    stats_.residual = relative_residual(*K_, x, b);
+  }
+  stats_.solve_s = since(t0);
+  if (!std::isfinite(stats_.residual))
+    return Error{"", "solve produced non-finite values", ErrorKind::numerical};
+  return x;
+}
+
+std::string blas_in_use() {
+  void* sym = dlsym(RTLD_DEFAULT, "dgemm_");
+  if (sym == nullptr) return "no dgemm_ in this process";
+  Dl_info dl{};
+  std::string out = dladdr(sym, &dl) != 0 && dl.dli_fname != nullptr ? dl.dli_fname : "unknown library";
+  using ConfigFn = char* (*)();
+  if (auto* cfg = reinterpret_cast<ConfigFn>(dlsym(RTLD_DEFAULT, "openblas_get_config")); cfg != nullptr)
+    out += std::string(" (") + cfg() + ")";
+  return out;
+}
+
+}  // namespace ccmpd

@@ -1,0 +1,64 @@
+#pragma once
+// Direct sparse LU for the (non-symmetric) coupled CCM-PD operator: UMFPACK, 64-bit interface
+// (umfpack_dl_*), see shared/notes/solvers.md. The symbolic analysis is kept while the sparsity
+// pattern is unchanged; UMFPACK's own refinement is off (IRSTEP = 0) and replaced by an explicit
+// residual check ||K x - b|| / ||b|| with optional iterative refinement steps.
+#include <Eigen/SparseCore>
+
+#include <string>
+#include <vector>
+
+#include "error.hpp"
+
+namespace ccmpd {
+
+using CsrMatrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
+
+struct SolveStats {
+  double rcond = 0.0;            // UMFPACK Info[UMFPACK_RCOND] of the last factorization
+  double residual = 0.0;         // ||K x - b|| / ||b|| after refinement
+  int refinements = 0;           // explicit refinement steps taken
+  bool reused_symbolic = false;  // the last factorization reused the symbolic analysis
+  double analyse_s = 0.0, factor_s = 0.0, solve_s = 0.0;  // wall seconds of the last calls
+};
+
+struct SolverOptions {
+  double residual_tol = 1e-10;   // refine while ||K x - b|| / ||b|| exceeds this
+  int max_refinements = 3;
+  bool metis_ordering = false;   // UMFPACK_ORDERING_METIS instead of the default (AMD/COLAMD)
+};
+
+/// LU factorization of a square CSR matrix with UMFPACK. Not copyable (owns UMFPACK objects).
+class SparseLU {
+ public:
+  explicit SparseLU(SolverOptions options = {});
+  ~SparseLU();
+  SparseLU(const SparseLU&) = delete;
+  SparseLU& operator=(const SparseLU&) = delete;
+
+  /// Factorizes K (analysis reused when K has the pattern of the previous call). K is kept by
+  /// reference for the residual check: it must outlive the solves.
+  Outcome<bool> factorize(const CsrMatrix& K);
+
+  /// x with K x = b, residual checked (and refined) against the factorized K.
+  Outcome<std::vector<double>> solve(const std::vector<double>& b);
+
+  const SolveStats& stats() const { return stats_; }
+
+ private:
+  SolverOptions options_;
+  const CsrMatrix* K_ = nullptr;
+  std::vector<long> Ap_, Ai_;  // the pattern (CSR of K = CSC of K^T), 64-bit
+  void* symbolic_ = nullptr;
+  void* numeric_ = nullptr;
+  SolveStats stats_;
+};
+
+/// ||K x - b||_2 / ||b||_2 (0 when b = 0 and K x = 0).
+double relative_residual(const CsrMatrix& K, const std::vector<double>& x, const std::vector<double>& b);
+
+/// The shared library that provides dgemm_ in this process (dladdr), plus OpenBLAS's config
+/// string when OpenBLAS is the one loaded: "which BLAS is in use", read at run time.
+std::string blas_in_use();
+
+}  // namespace ccmpd

@@ -1,0 +1,55 @@
+#pragma once
+// Scene three_point_bending (Ongaro et al. 2021, section 5.1): a plate with a pre-crack, pinned at
+// A, on a roller at B, a downward displacement imposed at C in steps; the crack grows by breaking
+// state-based PD bonds (sequentially linear, Ni et al. 2019), FEM nodes switch to PD around broken
+// bonds (scheme 1), and every step is also post-processed with the scheme 2 typing; the
+// out-of-balance (89) is reported for both.
+#include <array>
+#include <cmath>
+#include <vector>
+
+#include "progress.hpp"
+#include "result.hpp"
+#include "spec.hpp"
+#include "state_based.hpp"
+
+namespace ccmpd::three_point_bending {
+
+/// The scene's parameters with every default resolved (spec keys in docs/three_point_bending.md).
+struct Params {
+  std::array<double, 2> A{}, B{}, C{};   // support A (pinned), B (roller), load point C
+  double final_displacement = 0.0;       // |u_y(C)| at the last step (downward)
+  int steps = 1;
+  double crack_x = 0.0;                  // x of the pre-crack line (snapped to a cell-centre line)
+  double crack_length = 0.0;             // from y = 0 upwards
+  double G0 = 0.0;
+  double s0 = 0.0;                       // critical stretch (fracture.s0 or from G0)
+  double break_tolerance = 0.0;          // break every bond with s >= (1 - tol) s_max at once
+  int max_events = 100000;               // bond-breaking re-solves in the whole run
+  double seed_radius = 0.0;              // PD seed around the pre-crack tip
+  double seed_fraction = 0.5;            // seed when the FEM field stretches a tip bond to this * s0
+  bool scheme2 = true;                   // post-process with the scheme 2 typing (2 delta)
+  std::vector<int> snapshot_steps;       // steps whose node fields go to the HDF5 file
+};
+
+Params params_from_spec(const Spec& spec);
+
+/// Bonds cut by the pre-crack: the segment x = xc, 0 <= y <= a, strictly between the two nodes.
+bool crosses_precrack(double xp, double yp, double xq, double yq, double xc, double a);
+
+/// The node sets of the switching rule: every FEM node whose cell meets the disk of radius
+/// `radius` around a PD node that has a bond broken during the run becomes PD, repeated until no
+/// node changes (scheme 1: radius delta; scheme 2: 2 delta). Returns the new kinds.
+std::vector<NodeKind> switch_nodes(const lps::Model& m, const std::vector<NodeKind>& kind,
+                                   const std::vector<std::uint8_t>& has_broken, double radius);
+
+/// e_r of (89): |F_A + F_B + F_C| / (|F_A| + |F_B| + |F_C|) (vertical reactions).
+inline double out_of_balance_89(double FA, double FB, double FC) {
+  const double d = std::fabs(FA) + std::fabs(FB) + std::fabs(FC);
+  return d > 0.0 ? std::fabs(FA + FB + FC) / d : 0.0;
+}
+
+std::vector<Error> check(const Spec& spec);
+Outcome<Result> run(const Spec& spec, Progress& progress);
+
+}  // namespace ccmpd::three_point_bending
