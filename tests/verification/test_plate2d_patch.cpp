@@ -2,8 +2,10 @@
 // m = 3 ... 8, operator consistency (matrix-free, visitor, CSR), the out-of-balance map identity,
 // and the semantic checks.
 #include <cmath>
+#include <sstream>
 
 #include "expression.hpp"
+#include "output.hpp"
 #include "plate2d.hpp"
 #include "test_support.hpp"
 
@@ -181,4 +183,43 @@ TEST(Plate2dCheck, PdRegionRules) {
   EXPECT_TRUE(names(errors_of(sb), "/pd_model/type"));
   json three = ok; three["pd_region"]["min"] = {8, 14, 0};
   EXPECT_FALSE(errors_of(three).empty());
+}
+
+TEST(Plate2dOutput, ContractKeysAndOutOfBalanceCsv) {
+  const Spec spec = parse_or_fail(ccmpd::testing::load_json("jobs/plate2d/case_III.json"));
+  const Result r = run_or_fail(spec);
+  const json doc = to_json(r, spec);
+  for (const char* key : {"nodes", "pd_nodes", "sum_F", "sum_abs_F", "e_r", "gamma", "interfaces", "timings", "F_analytical"})
+    EXPECT_TRUE(doc.contains(key)) << key;
+  EXPECT_EQ(doc["e_r"].size(), 2u);
+  EXPECT_TRUE(doc["timings"].contains("assemble_s"));
+  EXPECT_TRUE(doc["timings"].contains("total_s"));
+  ASSERT_EQ(doc["interfaces"].size(), 4u);
+  for (const auto& itf : doc["interfaces"]) {
+    EXPECT_TRUE(itf.contains("position"));
+    // Outward from the PD square [8, 18] x [14, 24]: the normal points away from its centre (13, 19).
+    const double nx = itf["normal"][0], ny = itf["normal"][1], pos = itf["position"];
+    EXPECT_GT(nx != 0 ? nx * (pos - 13.0) : ny * (pos - 19.0), 0.0);
+  }
+  // The CSV lists exactly the nodes with a share, and its shares add up to sum F.
+  const std::string csv = ccmpd::cli::out_of_balance_csv(r, 2);
+  std::istringstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "node,x,y,kind,B_x,B_y");
+  std::size_t rows = 0, expected_rows = 0;
+  double sx = 0;
+  while (std::getline(in, line)) {
+    ++rows;
+    std::vector<std::string> f;
+    std::stringstream ls(line);
+    for (std::string cell; std::getline(ls, cell, ',');) f.push_back(cell);
+    ASSERT_EQ(f.size(), 6u);
+    sx += std::stod(f[4]);
+  }
+  for (std::size_t p = 0; p < r.nodes; ++p)
+    expected_rows += (r.node_out_of_balance[2 * p] != 0.0 || r.node_out_of_balance[2 * p + 1] != 0.0);
+  EXPECT_EQ(rows, expected_rows);
+  EXPECT_GT(rows, 100u);
+  EXPECT_NEAR(sx, r.sum_F[0], 1e-12);
 }
