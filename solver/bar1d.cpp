@@ -139,9 +139,8 @@ std::vector<Error> check(const Spec& spec) {
     errors.push_back({"/pd_region/min/0", "needs at least one horizon of CCM to its left (section 3.1: x_IL - delta >= 0)"});
   if (hi + delta > L + tol)
     errors.push_back({"/pd_region/max/0", "needs at least one horizon of CCM to its right (section 3.1: x_IR + delta <= L)"});
-  const auto grid = UniformGrid::make(1, spec.size, spec.dx);
-  const auto kinds = classify_box(grid, spec.pd_min, spec.pd_max);
-  if (errors.empty() && std::none_of(kinds.begin(), kinds.end(), [](NodeKind k) { return k == NodeKind::pd; }))
+  // Some node i dx lies in [lo, hi] (checked arithmetically: the grid may be too large to build).
+  if (errors.empty() && std::ceil((lo - tol) / spec.dx) > std::floor((hi + tol) / spec.dx))
     errors.push_back({"/pd_region", "contains no grid node"});
   return errors;
 }

@@ -3,6 +3,7 @@
 #include <exception>
 #include <new>
 
+#include "resources.hpp"
 #include "scenes.hpp"
 
 namespace ccmpd {
@@ -11,6 +12,8 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   const Scene* scene = find_scene(spec.scene);
   if (scene == nullptr) return Error{"/scene", "unknown scene '" + spec.scene + "'"};
   if (scene->run == nullptr) return Error{"/scene", "scene '" + spec.scene + "' is not available in this build"};
+  const double estimate = scene->memory_bytes != nullptr ? scene->memory_bytes(spec) : generic_memory_bytes(spec);
+  if (auto refused = check_resources(spec, estimate, this_machine()); !refused.empty()) return refused;
   try {
     auto out = scene->run(spec, progress);
     if (out && !all_finite(to_json(*out, spec))) {

@@ -15,6 +15,9 @@ struct Scene {
   int dim;
   std::vector<Error> (*check)(const Spec&);          // after the common checks; may be null
   Outcome<Result> (*run)(const Spec&, Progress&);
+  /// Peak memory the run will need, in bytes, estimated before anything is allocated; null = the
+  /// generic estimate of solver/resources.cpp.
+  double (*memory_bytes)(const Spec&) = nullptr;
 };
 
 /// The scene of that name, or null.
