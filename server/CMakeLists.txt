@@ -2,7 +2,7 @@
 find_package(SQLite3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 # The OpenAPI document is embedded so that the binary serves it wherever it runs.
 file(READ ${CMAKE_SOURCE_DIR}/schemas/openapi.json CCMPD_OPENAPI_TEXT)

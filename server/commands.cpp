@@ -261,6 +261,7 @@ class Commands final : public ServiceCommands {
     if (format_ == "csv") std::cout << report_csv(report);
     else std::cout << report.dump(2) << std::endl;
     for (const auto& fit : report["convergence"]) {
+      if (quiet_) break;
       std::fprintf(stderr, "ccmpd: at m = %s the fitted order of sum_F in delta is %s (theory %d)\n",
                    fit["m"].dump().c_str(), fit["slope"].dump().c_str(), fit["theory"].get<int>());
     }

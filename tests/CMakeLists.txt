@@ -21,3 +21,24 @@ gtest_discover_tests(ccmpd_tests DISCOVERY_TIMEOUT 60)
 # Command-line tests: every spec in jobs/ runs, every bad spec exits 2 naming its pointer.
 add_test(NAME cli_jobs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/run_jobs.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME cli_bad_specs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_specs.sh $<TARGET_FILE:ccmpd> ${CMAKE_CURRENT_SOURCE_DIR}/specs/bad)
+
+# Study service (issue 5): unit tests of the store, sweeps, reports, workers, launcher and HDF5
+# files; HTTP integration tests on an ephemeral 127.0.0.1 port; the durability and README scripts.
+add_executable(ccmpd_service_tests
+  unit/test_store.cpp
+  unit/test_sweep.cpp
+  unit/test_report.cpp
+  unit/test_worker.cpp
+  unit/test_launcher.cpp
+  unit/test_h5_result.cpp
+  service/test_http.cpp
+)
+target_link_libraries(ccmpd_service_tests PRIVATE ccmpd_server ccmpd_solver PkgConfig::HTTPLIB GTest::gtest_main)
+target_include_directories(ccmpd_service_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/service)
+target_compile_definitions(ccmpd_service_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}" CCMPD_BINARY="$<TARGET_FILE:ccmpd>")
+add_dependencies(ccmpd_service_tests ccmpd)
+gtest_discover_tests(ccmpd_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180)
+add_test(NAME service_kill9_recovery COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/kill9_recovery.sh $<TARGET_FILE:ccmpd>)
+add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/readme_recipes.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)

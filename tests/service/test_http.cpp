@@ -1,0 +1,381 @@
+// HTTP integration: a real server (store, workers running the ccmpd binary in child processes) on
+// an ephemeral port of 127.0.0.1, driven with cpp-httplib's client and raw sockets.
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <thread>
+
+#include "clock.hpp"
+#include "h5_result.hpp"
+#include "http.hpp"
+#include "launcher.hpp"
+#include "service.hpp"
+#include "spec.hpp"
+#include "store.hpp"
+#include "test_support.hpp"
+#include "worker.hpp"
+
+using namespace ccmpd::server;
+using ccmpd::test::TempDir;
+using nlohmann::json;
+
+namespace {
+
+struct Options {
+  bool workers = true;
+  int worker_count = 2;
+  std::string token;
+  std::size_t max_body = 1u << 20;
+};
+
+Options opts(bool workers, int worker_count = 2, std::string token = "", std::size_t max_body = 1u << 20) {
+  Options o;
+  o.workers = workers;
+  o.worker_count = worker_count;
+  o.token = std::move(token);
+  o.max_body = max_body;
+  return o;
+}
+
+/// A whole service instance in this process.
+class TestServer {
+ public:
+  explicit TestServer(Options o = {}) {
+    data_ = std::move(*DataDir::open(dir_ / "data"));
+    store_ = std::move(*Store::open(data_->db_path(), clock_));
+    writer_ = std::make_unique<Hdf5ResultWriter>(data_->results_dir());
+    WorkerConfig wc;
+    wc.work_dir = data_->work_dir();
+    wc.engine = CCMPD_BINARY;
+    wc.lease_s = 10;
+    wc.heartbeat_s = 0.5;
+    wc.limits.wall_s = 120;
+#if defined(__SANITIZE_ADDRESS__)
+    wc.limits.memory_bytes = 0;  // ASan reserves terabytes of address space
+#else
+    wc.limits.memory_bytes = std::size_t(2) << 30;
+#endif
+    pool_ = std::make_unique<WorkerPool>(data_->db_path(), launcher_, *writer_, clock_, wc, o.worker_count, "test");
+    HttpConfig hc;
+    hc.port = 0;
+    hc.token = o.token;
+    hc.max_body = o.max_body;
+    http_ = std::make_unique<HttpService>(*store_, hc, [this] { pool_->notify(); }, o.worker_count);
+    port_ = http_->bind();
+    if (o.workers) pool_->start();
+    thread_ = std::thread([this] { http_->listen(); });
+  }
+  ~TestServer() {
+    http_->stop();
+    thread_.join();
+    pool_->stop();
+  }
+  int port() const { return port_; }
+  httplib::Client client() const {
+    httplib::Client c("127.0.0.1", port_);
+    c.set_read_timeout(30, 0);
+    return c;
+  }
+  Store& store() { return *store_; }
+  const TempDir& dir() const { return dir_; }
+
+ private:
+  TempDir dir_;
+  SystemClock clock_;
+  std::unique_ptr<DataDir> data_;
+  std::unique_ptr<Store> store_;
+  PosixLauncher launcher_{50};
+  std::unique_ptr<Hdf5ResultWriter> writer_;
+  std::unique_ptr<WorkerPool> pool_;
+  std::unique_ptr<HttpService> http_;
+  std::thread thread_;
+  int port_ = -1;
+};
+
+std::string case_text(const std::string& name) {
+  return ccmpd::test::read_file(ccmpd::test::source_path("jobs/bar1d/" + name + ".json"));
+}
+
+json body_of(const httplib::Result& r) { return json::parse(r->body); }
+
+/// Polls GET path until pred(body) or the deadline.
+json poll(httplib::Client& c, const std::string& path, const std::function<bool(const json&)>& pred, double seconds = 60) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  json last;
+  while (std::chrono::steady_clock::now() < end) {
+    auto r = c.Get(path.c_str());
+    if (r && r->status == 200) {
+      last = json::parse(r->body);
+      if (pred(last)) return last;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ADD_FAILURE() << "timed out polling " << path << ": " << last.dump();
+  return last;
+}
+
+/// Sends raw bytes and returns the status line of the answer.
+std::string raw_status(int port, const std::string& request) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) { ::close(fd); return "connect failed"; }
+  timeval tv{5, 0};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  ssize_t sent = ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
+  (void)sent;
+  std::string answer;
+  char buf[4096];
+  while (answer.find("\r\n") == std::string::npos) {
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;
+    answer.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fd);
+  return answer.substr(0, answer.find("\r\n"));
+}
+
+}  // namespace
+
+TEST(Http, HealthSchemaAndOpenApi) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  auto health = c.Get("/v1/health");
+  ASSERT_TRUE(health);
+  EXPECT_EQ(health->status, 200);
+  EXPECT_EQ(body_of(health)["status"], "ok");
+  auto schema = c.Get("/v1/schemas/spec");
+  ASSERT_TRUE(schema);
+  EXPECT_EQ(body_of(schema), ccmpd::spec_schema());
+  auto api = c.Get("/v1/openapi.json");
+  ASSERT_TRUE(api);
+  const json doc = body_of(api);
+  EXPECT_EQ(doc["openapi"].get<std::string>().substr(0, 2), "3.");
+  for (const char* path : {"/v1/jobs", "/v1/jobs/{id}", "/v1/jobs/{id}/history", "/v1/jobs/{id}/cancel",
+                           "/v1/jobs/{id}/result.h5", "/v1/studies", "/v1/studies/{id}", "/v1/studies/{id}/report",
+                           "/v1/studies/{id}/cancel", "/v1/health", "/v1/schemas/spec", "/v1/openapi.json"})
+    EXPECT_TRUE(doc["paths"].contains(path)) << path;
+  auto missing = c.Get("/v1/nothing");
+  ASSERT_TRUE(missing);
+  EXPECT_EQ(missing->status, 404);
+  EXPECT_EQ(missing->get_header_value("Content-Type"), "application/problem+json");
+  EXPECT_EQ(body_of(missing)["status"], 404);
+}
+
+TEST(Http, SubmitPollResultAndHdf5) {
+  TestServer s;
+  auto c = s.client();
+  auto r = c.Post("/v1/jobs", case_text("case_e"), "application/json");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string location = r->get_header_value("Location");
+  EXPECT_EQ(location, "/v1/jobs/" + body_of(r)["id"].get<std::string>());
+  const json job = poll(c, location, [](const json& j) { return is_final_status(j["status"]); });
+  ASSERT_EQ(job["status"], "succeeded") << job.dump();
+  EXPECT_DOUBLE_EQ(job["progress"].get<double>(), 1.0);
+  const double e_r = job["result"]["e_r"][0].get<double>();
+  EXPECT_NEAR(e_r, 5.7837e-4, 5e-8);  // table 2, case (e)
+  EXPECT_EQ(job["result"]["nodes"], 31);
+  EXPECT_GT(job["run"]["max_rss_kb"].get<long>(), 0);
+
+  // The HDF5 file holds the same numbers, and per-node reactions that add up to sum_F.
+  auto h5 = c.Get((location + "/result.h5").c_str());
+  ASSERT_TRUE(h5);
+  ASSERT_EQ(h5->status, 200);
+  ASSERT_GE(h5->body.size(), 8u);
+  EXPECT_EQ(h5->body.substr(0, 8), std::string("\x89HDF\r\n\x1a\n", 8));
+  const std::string local = s.dir() / "download.h5";
+  { std::ofstream(local, std::ios::binary) << h5->body; }
+  auto file = read_result_file(local);
+  ASSERT_TRUE(file.ok());
+  EXPECT_EQ((*file)["summary"]["e_r"]["data"][0].get<double>(), e_r);
+  EXPECT_EQ((*file)["spec_sha256"], job["spec_sha256"]);
+  const auto& reactions = (*file)["nodes"]["reactions"]["data"];
+  ASSERT_EQ(reactions.size(), 31u);
+  double sum = 0;
+  for (const auto& f : reactions) sum += f.get<double>();
+  EXPECT_NEAR(sum, job["result"]["sum_F"][0].get<double>(), 1e-15);
+
+  // Same canonical spec -> same job; ?force=true -> a new one.
+  json reordered = json::parse(case_text("case_e"));
+  reordered["grid"]["dx"] = 1;  // an integer: normalised to the same double
+  auto again = c.Post("/v1/jobs", reordered.dump(), "application/json");
+  ASSERT_EQ(again->status, 202);
+  EXPECT_EQ(body_of(again)["id"], body_of(r)["id"]);
+  EXPECT_EQ(body_of(again)["existing"], true);
+  auto forced = c.Post("/v1/jobs?force=true", case_text("case_e"), "application/json");
+  ASSERT_EQ(forced->status, 202);
+  EXPECT_NE(body_of(forced)["id"], body_of(r)["id"]);
+
+  auto history = c.Get((location + "/history").c_str());
+  ASSERT_EQ(history->status, 200);
+  EXPECT_EQ(body_of(history)["history"], json::array());
+  EXPECT_EQ(body_of(history)["attempts"][0]["outcome"], "succeeded");
+}
+
+TEST(Http, InvalidAndMalformedSpecs) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  json bad = json::parse(case_text("case_e"));
+  bad["grid"]["dx"] = -1;
+  auto r = c.Post("/v1/jobs", bad.dump(), "application/json");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 422);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json");
+  EXPECT_EQ(body_of(r)["pointer"], "/grid/dx");
+  EXPECT_EQ(body_of(r)["errors"][0]["pointer"], "/grid/dx");
+  bad = json::parse(case_text("case_e"));
+  bad["m"] = 3;  // horizon and m both given
+  r = c.Post("/v1/jobs", bad.dump(), "application/json");
+  EXPECT_EQ(r->status, 422);
+  auto malformed = c.Post("/v1/jobs", "{\"scene\": ", "application/json");
+  ASSERT_TRUE(malformed);
+  EXPECT_EQ(malformed->status, 400);
+  EXPECT_EQ(malformed->get_header_value("Content-Type"), "application/problem+json");
+  EXPECT_EQ(s.store().jobs({}).size(), 0u);  // nothing was queued
+}
+
+TEST(Http, RefusesChunkedCompressedAndOversizedBodies) {
+  TestServer s(opts(false, 2, "", 1024));
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: chunked\r\n\r\n5\r\nhello\r\n0\r\n\r\n"),
+            "HTTP/1.1 411 Length Required");
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Encoding: gzip\r\nContent-Length: 4\r\n\r\nabcd"),
+            "HTTP/1.1 415 Unsupported Media Type");
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Length: 999999\r\n\r\n"),
+            "HTTP/1.1 413 Payload Too Large");
+  auto c = s.client();
+  auto big = c.Post("/v1/jobs", std::string(4096, ' '), "application/json");
+  ASSERT_TRUE(big);
+  EXPECT_EQ(big->status, 413);
+  EXPECT_EQ(c.Get("/v1/health")->status, 200);  // still serving
+}
+
+TEST(Http, BearerTokenGuardsMutatingEndpoints) {
+  TestServer s(opts(false, 2, "s3cret"));
+  auto c = s.client();
+  auto none = c.Post("/v1/jobs", case_text("case_e"), "application/json");
+  ASSERT_TRUE(none);
+  EXPECT_EQ(none->status, 401);
+  EXPECT_EQ(none->get_header_value("Content-Type"), "application/problem+json");
+  httplib::Headers wrong = {{"Authorization", "Bearer nope"}};
+  EXPECT_EQ(c.Post("/v1/jobs", wrong, case_text("case_e"), "application/json")->status, 401);
+  httplib::Headers right = {{"Authorization", "Bearer s3cret"}};
+  auto ok = c.Post("/v1/jobs", right, case_text("case_e"), "application/json");
+  EXPECT_EQ(ok->status, 202);
+  EXPECT_EQ(c.Post("/v1/jobs/j1/cancel", "", "application/json")->status, 401);
+  EXPECT_EQ(c.Get("/v1/jobs/j1")->status, 200);  // reading needs no token
+}
+
+TEST(Http, ListingCancelAndErrors) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  for (const char* name : {"case_a", "case_b", "case_c"})
+    ASSERT_EQ(c.Post("/v1/jobs", case_text(name), "application/json")->status, 202);
+  auto page1 = c.Get("/v1/jobs?limit=2");
+  ASSERT_EQ(page1->status, 200);
+  const json p1 = body_of(page1);
+  ASSERT_EQ(p1["jobs"].size(), 2u);
+  EXPECT_EQ(p1["jobs"][0]["id"], "j1");
+  ASSERT_TRUE(p1["next_cursor"].is_string());
+  auto page2 = c.Get(("/v1/jobs?limit=2&cursor=" + p1["next_cursor"].get<std::string>()).c_str());
+  const json p2 = body_of(page2);
+  ASSERT_EQ(p2["jobs"].size(), 1u);
+  EXPECT_EQ(p2["jobs"][0]["id"], "j3");
+  EXPECT_TRUE(p2["next_cursor"].is_null());
+  auto cancel = c.Post("/v1/jobs/j2/cancel", "", "application/json");
+  ASSERT_EQ(cancel->status, 200);
+  EXPECT_EQ(body_of(cancel)["status"], "cancelled");
+  EXPECT_EQ(c.Post("/v1/jobs/j2/cancel", "", "application/json")->status, 409);
+  EXPECT_EQ(c.Post("/v1/jobs/j99/cancel", "", "application/json")->status, 404);
+  auto queued = body_of(c.Get("/v1/jobs?status=queued"));
+  EXPECT_EQ(queued["jobs"].size(), 2u);
+  auto cancelled = body_of(c.Get("/v1/jobs?status=cancelled"));
+  ASSERT_EQ(cancelled["jobs"].size(), 1u);
+  EXPECT_EQ(cancelled["jobs"][0]["id"], "j2");
+  EXPECT_EQ(c.Get("/v1/jobs?status=bogus")->status, 400);
+  EXPECT_EQ(c.Get("/v1/jobs/j1/result.h5")->status, 404);
+  EXPECT_EQ(c.Get("/v1/jobs/zzz")->status, 404);
+  EXPECT_EQ(c.Get("/v1/studies/s5")->status, 404);
+}
+
+TEST(Http, StudyRunsAndReports) {
+  TestServer s;
+  auto c = s.client();
+  const std::string study = ccmpd::test::read_file(ccmpd::test::source_path("jobs/studies/table3.json"));
+  auto r = c.Post("/v1/studies", study, "application/json");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string location = r->get_header_value("Location");
+  EXPECT_EQ(location, "/v1/studies/s1");
+  EXPECT_EQ(body_of(r)["points"], 5);
+  const json done = poll(c, location, [](const json& j) { return j["done"] == true; });
+  ASSERT_EQ(done["counts"]["succeeded"], 5) << done.dump();
+  for (const auto& p : done["points"]) {
+    EXPECT_TRUE(p["e_r"].is_array());
+    EXPECT_GT(p["wall_s"].get<double>(), 0.0);
+  }
+  // Case (e) of table 3 is point 0; case (i) (delta = 0.5) point 4.
+  EXPECT_NEAR(done["points"][0]["e_r"][0].get<double>(), 5.7837e-4, 5e-8);
+  const json report = body_of(c.Get((location + "/report").c_str()));
+  ASSERT_EQ(report["convergence"].size(), 1u);
+  EXPECT_EQ(report["convergence"][0]["points"], json::array({0, 3, 4}));
+  EXPECT_NEAR(report["convergence"][0]["slope"].get<double>(), 2.0, 0.05);  // F ~ delta^2 in 1D
+  EXPECT_EQ(report["convergence"][0]["theory"], 2);
+  auto csv = c.Get((location + "/report?format=csv").c_str());
+  ASSERT_EQ(csv->status, 200);
+  EXPECT_EQ(csv->get_header_value("Content-Type").rfind("text/csv", 0), 0u);
+  EXPECT_EQ(csv->body.rfind("point,job,status,/grid/dx,/m,horizon,m,dx,nodes,e_r_x,", 0), 0u) << csv->body;
+  EXPECT_NE(csv->body.find("# convergence at m=3"), std::string::npos);
+  // The same study again is the same study; the listing by study finds its 5 jobs.
+  auto again = c.Post("/v1/studies", study, "application/json");
+  EXPECT_EQ(again->get_header_value("Location"), location);
+  EXPECT_EQ(body_of(c.Get("/v1/jobs?study=s1"))["jobs"].size(), 5u);
+}
+
+TEST(Http, StudyErrorsNameTheSweepPointer) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  study["sweep"]["/m"] = {3, 6};
+  auto r = c.Post("/v1/studies", study.dump(), "application/json");
+  ASSERT_EQ(r->status, 422);
+  EXPECT_EQ(body_of(r)["pointer"], "/sweep/~1m");
+  study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  study["sweep"]["/grid/dx"][2] = 0;
+  r = c.Post("/v1/studies", study.dump(), "application/json");
+  ASSERT_EQ(r->status, 422);
+  EXPECT_EQ(body_of(r)["pointer"], "/sweep/~1grid~1dx/2");
+  EXPECT_EQ(c.Post("/v1/studies", "[1,", "application/json")->status, 400);
+}
+
+TEST(Http, CancelKillsARunningJobAndFreesTheWorker) {
+  TestServer s(opts(true, 1));
+  auto c = s.client();
+  json slow = json::parse(case_text("case_e"));
+  slow["grid"]["dx"] = 1e-4;  // about a minute of work
+  auto r = c.Post("/v1/jobs", slow.dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string location = r->get_header_value("Location");
+  const json running = poll(c, location, [](const json& j) { return j["status"] == "running" && j["progress"] > 0.0; }, 30);
+  EXPECT_EQ(running["status"], "running");
+  EXPECT_FALSE(running["stage"].get<std::string>().empty());
+  auto cancel = c.Post((location + "/cancel").c_str(), "", "application/json");
+  ASSERT_EQ(cancel->status, 200);
+  EXPECT_EQ(body_of(cancel)["status"], "cancelled");
+  // The single worker is free again within seconds: the child was killed.
+  const auto t0 = std::chrono::steady_clock::now();
+  auto quick = c.Post("/v1/jobs", case_text("case_d"), "application/json");
+  const json done = poll(c, quick->get_header_value("Location"), [](const json& j) { return is_final_status(j["status"]); }, 30);
+  EXPECT_EQ(done["status"], "succeeded");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 20.0);
+  EXPECT_EQ(body_of(c.Get(location.c_str()))["status"], "cancelled");
+  EXPECT_EQ(s.store().result_count(), 1);
+}

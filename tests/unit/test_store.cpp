@@ -1,0 +1,255 @@
+// The SQLite store: dedupe by hash, claims, leases, requeue after expiry, results stored once,
+// cancel, listing with a cursor, and persistence across reopen.
+#include <gtest/gtest.h>
+
+#include "clock.hpp"
+#include "report.hpp"
+#include "service/test_support.hpp"
+#include "store.hpp"
+
+using namespace ccmpd::server;
+using ccmpd::test::TempDir;
+
+namespace {
+
+NewJob job_with(const std::string& hash) {
+  return NewJob{hash, {{"scene", "bar1d"}, {"tag", hash}}, "bar1d"};
+}
+
+ResultRecord record(double e_r) {
+  ResultRecord r;
+  r.summary = {{"e_r", {e_r}}, {"sum_F", {-1.0}}};
+  r.result = {{"e_r", {e_r}}};
+  r.h5_path = "/nowhere.h5";
+  r.stats.wall_s = 0.5;
+  r.stats.cpu_s = 0.25;
+  r.stats.max_rss_kb = 1234;
+  r.stats.exit_code = 0;
+  r.history = nlohmann::json::array({{{"step", 0}, {"e_r", 0.1}}, {{"step", 1}, {"e_r", 0.2}}});
+  return r;
+}
+
+struct StoreTest : ::testing::Test {
+  TempDir dir;
+  FakeClock clock;
+  std::unique_ptr<Store> store;
+  void SetUp() override {
+    auto s = Store::open(dir / "db.sqlite", clock);
+    ASSERT_TRUE(s.ok());
+    store = std::move(*s);
+  }
+};
+
+}  // namespace
+
+TEST_F(StoreTest, SameHashGivesSameJobUnlessForced) {
+  const auto a = store->submit_job(job_with("h1"), false);
+  const auto b = store->submit_job(job_with("h1"), false);
+  const auto c = store->submit_job(job_with("h2"), false);
+  const auto d = store->submit_job(job_with("h1"), true);
+  EXPECT_FALSE(a.existing);
+  EXPECT_TRUE(b.existing);
+  EXPECT_EQ(a.id, b.id);
+  EXPECT_NE(a.id, c.id);
+  EXPECT_FALSE(d.existing);
+  EXPECT_NE(a.id, d.id);
+  EXPECT_EQ(a.status, "queued");
+}
+
+TEST_F(StoreTest, FailedOrCancelledJobsAreNotReused) {
+  const auto a = store->submit_job(job_with("h1"), false);
+  ASSERT_EQ(store->cancel_job(a.id), CancelResult::cancelled);
+  const auto b = store->submit_job(job_with("h1"), false);
+  EXPECT_FALSE(b.existing);
+  EXPECT_NE(a.id, b.id);
+}
+
+TEST_F(StoreTest, ClaimsTakeOldestFirstAndNeverTwice) {
+  const auto a = store->submit_job(job_with("a"), false);
+  const auto b = store->submit_job(job_with("b"), false);
+  // A second connection to the same database, as a second worker would have.
+  auto other = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(other.ok());
+  auto c1 = store->claim("w1", 10);
+  auto c2 = (*other)->claim("w2", 10);
+  auto c3 = store->claim("w1", 10);
+  ASSERT_TRUE(c1 && c2);
+  EXPECT_FALSE(c3.has_value());
+  EXPECT_EQ(c1->job_id, a.id);
+  EXPECT_EQ(c2->job_id, b.id);
+  EXPECT_EQ(c1->attempt, 1);
+  EXPECT_EQ(c1->spec["tag"], "a");
+  EXPECT_EQ(store->job(a.id)->status, "running");
+  EXPECT_EQ(store->job(a.id)->lease_owner, "w1");
+  EXPECT_DOUBLE_EQ(store->job(a.id)->lease_expires, clock.now() + 10);
+}
+
+TEST_F(StoreTest, HeartbeatExtendsLeaseAndRecordsProgress) {
+  store->submit_job(job_with("a"), false);
+  auto c = store->claim("w1", 10);
+  ASSERT_TRUE(c);
+  clock.advance(8);
+  EXPECT_TRUE(store->heartbeat(*c, 10, 0.3, "reactions"));
+  clock.advance(8);  // 16 s after the claim: only alive thanks to the heartbeat
+  EXPECT_EQ(store->requeue_expired(), 0);
+  const auto j = store->job(c->job_id);
+  EXPECT_EQ(j->status, "running");
+  EXPECT_DOUBLE_EQ(j->progress, 0.3);
+  EXPECT_EQ(j->stage, "reactions");
+}
+
+TEST_F(StoreTest, ExpiredLeaseRequeuesAndTheOldAttemptCanStoreNothing) {
+  const auto a = store->submit_job(job_with("a"), false);
+  auto first = store->claim("dead-worker", 5);
+  ASSERT_TRUE(first);
+  clock.advance(6);
+  EXPECT_EQ(store->requeue_expired(), 1);
+  EXPECT_EQ(store->job(a.id)->status, "queued");
+  auto second = store->claim("w2", 5);
+  ASSERT_TRUE(second);
+  EXPECT_EQ(second->attempt, 2);
+  // The first attempt comes back late: its heartbeat and its result are refused.
+  EXPECT_FALSE(store->heartbeat(*first, 5, 0.5, "late"));
+  EXPECT_FALSE(store->complete(*first, record(0.1)));
+  EXPECT_TRUE(store->complete(*second, record(0.2)));
+  EXPECT_EQ(store->result_count(), 1);
+  EXPECT_EQ(store->result(a.id)->summary["e_r"][0], 0.2);
+  const auto attempts = store->attempts(a.id);
+  ASSERT_EQ(attempts.size(), 2u);
+  EXPECT_EQ(attempts[0]["outcome"], "lease_expired");
+  EXPECT_EQ(attempts[1]["outcome"], "succeeded");
+}
+
+TEST_F(StoreTest, LeaseExpiringOnEveryAttemptFailsTheJob) {
+  const auto a = store->submit_job(job_with("a"), false, 2);
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_TRUE(store->claim("w", 1));
+    clock.advance(2);
+    EXPECT_EQ(store->requeue_expired(), 1);
+  }
+  const auto j = store->job(a.id);
+  EXPECT_EQ(j->status, "failed");
+  EXPECT_NE(j->error.find("lease expired"), std::string::npos);
+  EXPECT_FALSE(store->claim("w", 1).has_value());
+}
+
+TEST_F(StoreTest, ResultIsStoredOnceWithHistory) {
+  const auto a = store->submit_job(job_with("a"), false);
+  auto c = store->claim("w", 10);
+  ASSERT_TRUE(store->complete(*c, record(0.5)));
+  EXPECT_FALSE(store->complete(*c, record(0.6)));  // a second completion changes nothing
+  EXPECT_EQ(store->result_count(), 1);
+  const auto j = store->job(a.id);
+  EXPECT_EQ(j->status, "succeeded");
+  EXPECT_DOUBLE_EQ(j->progress, 1.0);
+  const auto r = store->result(a.id);
+  EXPECT_EQ(r->summary["e_r"][0], 0.5);
+  EXPECT_EQ(r->stats.max_rss_kb, 1234);
+  EXPECT_DOUBLE_EQ(r->stats.cpu_s, 0.25);
+  const auto h = store->history(a.id);
+  ASSERT_EQ(h.size(), 2u);
+  EXPECT_EQ(h[1]["e_r"], 0.2);
+}
+
+TEST_F(StoreTest, CancelQueuedAndRunning) {
+  const auto a = store->submit_job(job_with("a"), false);
+  const auto b = store->submit_job(job_with("b"), false);
+  auto c = store->claim("w", 10);  // takes a
+  ASSERT_EQ(c->job_id, a.id);
+  EXPECT_EQ(store->cancel_job(b.id), CancelResult::cancelled);
+  EXPECT_EQ(store->cancel_job(a.id), CancelResult::cancelled);
+  EXPECT_EQ(store->cancel_job(a.id), CancelResult::already_final);
+  EXPECT_EQ(store->cancel_job(999), CancelResult::not_found);
+  EXPECT_FALSE(store->heartbeat(*c, 10, 0.5, "x"));  // the worker learns of it and kills the child
+  EXPECT_FALSE(store->complete(*c, record(0.1)));
+  EXPECT_EQ(store->job(a.id)->status, "cancelled");
+  EXPECT_EQ(store->result_count(), 0);
+}
+
+TEST_F(StoreTest, FailRecordsTheReason) {
+  const auto a = store->submit_job(job_with("a"), false);
+  auto c = store->claim("w", 10);
+  RunStats st;
+  st.exit_code = 2;
+  EXPECT_TRUE(store->fail(*c, "invalid spec: /grid/dx", st));
+  EXPECT_EQ(store->job(a.id)->status, "failed");
+  EXPECT_EQ(store->job(a.id)->error, "invalid spec: /grid/dx");
+  EXPECT_EQ(store->attempts(a.id)[0]["exit_code"], 2);
+}
+
+TEST_F(StoreTest, ReleaseGivesTheJobBackUncounted) {
+  const auto a = store->submit_job(job_with("a"), false);
+  auto c = store->claim("w", 10);
+  EXPECT_TRUE(store->release(*c, "shutdown"));
+  EXPECT_EQ(store->job(a.id)->status, "queued");
+  EXPECT_EQ(store->job(a.id)->attempts, 0);
+  EXPECT_EQ(store->claim("w", 10)->attempt, 1);
+}
+
+TEST_F(StoreTest, ForeignLeasesEndOnRestart) {
+  store->submit_job(job_with("a"), false);
+  store->submit_job(job_with("b"), false);
+  auto old = store->claim("host:1:100/w0", 1000);
+  auto mine = store->claim("host:2:200/w0", 1000);
+  EXPECT_EQ(store->expire_foreign_leases("host:2:200"), 1);
+  EXPECT_EQ(store->requeue_expired(), 1);
+  EXPECT_EQ(store->job(old->job_id)->status, "queued");
+  EXPECT_EQ(store->job(mine->job_id)->status, "running");
+}
+
+TEST_F(StoreTest, ListingPagesWithACursorAndFilters) {
+  for (int i = 0; i < 7; ++i) store->submit_job(job_with("h" + std::to_string(i)), false);
+  store->cancel_job(2);
+  JobFilter f;
+  f.limit = 3;
+  auto p1 = store->jobs(f);
+  ASSERT_EQ(p1.size(), 3u);
+  f.after_id = p1.back().id;
+  auto p2 = store->jobs(f);
+  ASSERT_EQ(p2.size(), 3u);
+  EXPECT_EQ(p2.front().id, 4);
+  f.after_id = p2.back().id;
+  EXPECT_EQ(store->jobs(f).size(), 1u);
+  JobFilter cancelled;
+  cancelled.status = "cancelled";
+  auto c = store->jobs(cancelled);
+  ASSERT_EQ(c.size(), 1u);
+  EXPECT_EQ(c[0].id, 2);
+}
+
+TEST_F(StoreTest, StudiesReuseJobsAndCount) {
+  const auto lone = store->submit_job(job_with("p1"), false);
+  std::vector<StudyPointInput> points = {{{{"/x", 1}}, job_with("p0")}, {{{"/x", 2}}, job_with("p1")}};
+  const auto s = store->submit_study("study-hash", {{"mode", "zip"}}, "zip", points, false);
+  const auto again = store->submit_study("study-hash", {{"mode", "zip"}}, "zip", points, false);
+  EXPECT_TRUE(again.existing);
+  EXPECT_EQ(again.id, s.id);
+  const auto rows = store->study_points(s.id);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].job.id, lone.id);  // the equal job was reused
+  EXPECT_EQ(rows[0].values["/x"], 1);
+  auto counts = store->study_counts(s.id);
+  EXPECT_EQ(counts["queued"], 2);
+  EXPECT_EQ(store->cancel_study(s.id), 2);
+  EXPECT_EQ(store->study_counts(s.id)["cancelled"], 2);
+  JobFilter f;
+  f.study = s.id;
+  EXPECT_EQ(store->jobs(f).size(), 2u);
+}
+
+TEST(StorePersistence, StateSurvivesReopen) {
+  TempDir dir;
+  FakeClock clock;
+  std::int64_t id = 0;
+  {
+    auto s = Store::open(dir / "db.sqlite", clock);
+    id = (*s)->submit_job(job_with("a"), false).id;
+    auto c = (*s)->claim("w", 10);
+    ASSERT_TRUE((*s)->complete(*c, record(0.7)));
+  }
+  auto s = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(s.ok());
+  EXPECT_EQ((*s)->job(id)->status, "succeeded");
+  EXPECT_EQ((*s)->result(id)->summary["e_r"][0], 0.7);
+  EXPECT_TRUE((*s)->healthy());
+}

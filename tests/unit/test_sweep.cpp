@@ -1,0 +1,179 @@
+// Study expansion: product and zip, errors naming the study's own JSON Pointers, and the paper's
+// studies in jobs/studies/ expanding to the cases of jobs/bar1d/.
+#include <gtest/gtest.h>
+
+#include "service/test_support.hpp"
+#include "spec.hpp"
+#include "sweep.hpp"
+
+using namespace ccmpd::server;
+using nlohmann::json;
+
+namespace {
+
+json case_e() {
+  json s = ccmpd::test::read_json(ccmpd::test::source_path("jobs/bar1d/case_e.json"));
+  s.erase("name");
+  s.erase("description");
+  return s;
+}
+
+bool names(const std::vector<ccmpd::Error>& errors, const std::string& pointer) {
+  for (const auto& e : errors)
+    if (e.pointer == pointer) return true;
+  return false;
+}
+
+}  // namespace
+
+TEST(Sweep, EscapesPointerTokens) {
+  EXPECT_EQ(escape_pointer_token("/grid/dx"), "~1grid~1dx");
+  EXPECT_EQ(escape_pointer_token("a~b"), "a~0b");
+}
+
+TEST(Sweep, ProductVariesTheLastKeyFastest) {
+  json study = {{"base", case_e()}, {"mode", "product"},
+                {"sweep", {{"/displacement/params/X1", {16, 17}}, {"/displacement/params/X2", {23, 24, 25}}}}};
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok());
+  ASSERT_EQ(points->size(), 6u);
+  EXPECT_EQ((*points)[0].values["/displacement/params/X1"], 16);
+  EXPECT_EQ((*points)[0].values["/displacement/params/X2"], 23);
+  EXPECT_EQ((*points)[1].values["/displacement/params/X2"], 24);
+  EXPECT_EQ((*points)[3].values["/displacement/params/X1"], 17);
+  EXPECT_EQ((*points)[3].values["/displacement/params/X2"], 23);
+  EXPECT_EQ((*points)[5].spec["displacement"]["params"]["X2"], 25);
+  EXPECT_EQ((*points)[5].spec["displacement"]["params"]["a"], 0.0001);  // the rest of base is kept
+}
+
+TEST(Sweep, ZipPairsValuesByIndex) {
+  json study = {{"base", case_e()}, {"mode", "zip"}, {"sweep", {{"/grid/dx", {1.0, 0.5}}, {"/horizon", {3, 1.5}}}}};
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok());
+  ASSERT_EQ(points->size(), 2u);
+  EXPECT_EQ((*points)[1].spec["grid"]["dx"], 0.5);
+  EXPECT_EQ((*points)[1].spec["horizon"], 1.5);
+}
+
+TEST(Sweep, ZipWithUnequalLengthsNamesTheSweepKey) {
+  json study = {{"base", case_e()}, {"mode", "zip"},
+                {"sweep", {{"/displacement/params/X1", {1, 2, 3}}, {"/displacement/params/X2", {4, 5}}}}};
+  auto points = expand_sweep(study);
+  ASSERT_FALSE(points.ok());
+  EXPECT_TRUE(names(points.errors(), "/sweep/~1displacement~1params~1X2")) << ccmpd::format_errors(points.errors());
+  EXPECT_NE(points.errors()[0].reason.find("equal length"), std::string::npos);
+}
+
+TEST(Sweep, StructureErrorsNameTheirKeys) {
+  auto bad_mode = expand_sweep({{"base", case_e()}, {"mode", "diagonal"}, {"sweep", json::object()}});
+  ASSERT_FALSE(bad_mode.ok());
+  EXPECT_TRUE(names(bad_mode.errors(), "/mode"));
+  auto no_base = expand_sweep({{"sweep", json::object()}});
+  ASSERT_FALSE(no_base.ok());
+  EXPECT_TRUE(names(no_base.errors(), "/base"));
+  auto not_pointer = expand_sweep({{"base", case_e()}, {"sweep", {{"grid/dx", {1}}}}});
+  ASSERT_FALSE(not_pointer.ok());
+  EXPECT_TRUE(names(not_pointer.errors(), "/sweep/grid~1dx"));
+  auto empty_list = expand_sweep({{"base", case_e()}, {"sweep", {{"/grid/dx", json::array()}}}});
+  ASSERT_FALSE(empty_list.ok());
+  EXPECT_TRUE(names(empty_list.errors(), "/sweep/~1grid~1dx"));
+  auto unknown = expand_sweep({{"base", case_e()}, {"sweep", json::object()}, {"extra", 1}});
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_TRUE(names(unknown.errors(), "/extra"));
+  auto too_many = expand_sweep({{"base", case_e()}, {"sweep", {{"/a", json::array({1, 2, 3, 4})}, {"/b", json::array({1, 2, 3})}}}}, 10);
+  ASSERT_FALSE(too_many.ok());
+  EXPECT_TRUE(names(too_many.errors(), "/sweep"));
+}
+
+TEST(Sweep, NullRemovesTheKey) {
+  json study = {{"base", case_e()}, {"mode", "zip"}, {"sweep", {{"/horizon", {nullptr}}, {"/m", {3}}}}};
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok());
+  EXPECT_FALSE((*points)[0].spec.contains("horizon"));
+  EXPECT_EQ((*points)[0].spec["m"], 3);
+  EXPECT_TRUE(prepare_study(study).ok());
+}
+
+TEST(Sweep, InvalidPointValueNamesTheSweptValue) {
+  json study = {{"base", case_e()}, {"mode", "product"}, {"sweep", {{"/grid/dx", {1.0, -0.5}}}}};
+  auto prepared = prepare_study(study);
+  ASSERT_FALSE(prepared.ok());
+  EXPECT_TRUE(names(prepared.errors(), "/sweep/~1grid~1dx/1")) << ccmpd::format_errors(prepared.errors());
+}
+
+TEST(Sweep, InvalidBaseNamesTheBaseKey) {
+  json base = case_e();
+  base["grid"].erase("dx");
+  json study = {{"base", base}, {"sweep", {{"/horizon", {3, 2}}}}};
+  auto prepared = prepare_study(study);
+  ASSERT_FALSE(prepared.ok());
+  EXPECT_TRUE(names(prepared.errors(), "/base/grid/dx")) << ccmpd::format_errors(prepared.errors());
+  EXPECT_EQ(prepared.errors().size(), 1u);  // reported once, not once per point
+}
+
+TEST(Sweep, HorizonAndMBothGivenIsAnError) {
+  json study = {{"base", case_e()}, {"sweep", {{"/m", {3}}}}};  // base has horizon
+  auto prepared = prepare_study(study);
+  ASSERT_FALSE(prepared.ok());
+}
+
+TEST(Sweep, StudyHashDependsOnThePoints) {
+  json a = {{"base", case_e()}, {"mode", "zip"}, {"sweep", {{"/grid/dx", {1.0, 0.5}}, {"/horizon", {3, 1.5}}}}};
+  json b = a;
+  b["sweep"]["/horizon"] = {3, 1.0};
+  json c = a;
+  c["name"] = "same points, other name";
+  auto pa = prepare_study(a), pb = prepare_study(b), pc = prepare_study(c);
+  ASSERT_TRUE(pa.ok() && pb.ok() && pc.ok());
+  EXPECT_NE(pa->hash, pb->hash);
+  EXPECT_EQ(pa->hash, pc->hash);
+  EXPECT_NE(pa->points[0].job.spec_hash, pa->points[1].job.spec_hash);
+}
+
+TEST(PaperStudies, Table2IsCasesAToE) {
+  const json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table2.json"));
+  auto prepared = prepare_study(study);
+  ASSERT_TRUE(prepared.ok()) << ccmpd::format_errors(prepared.errors());
+  const char* cases[] = {"a", "b", "c", "d", "e"};
+  ASSERT_EQ(prepared->points.size(), 5u);
+  for (int i = 0; i < 5; ++i) {
+    json c = ccmpd::test::read_json(ccmpd::test::source_path(std::string("jobs/bar1d/case_") + cases[i] + ".json"));
+    c.erase("name");
+    c.erase("description");
+    auto job = prepare_job(c);
+    ASSERT_TRUE(job.ok());
+    EXPECT_EQ(prepared->points[i].job.spec_hash, job->spec_hash) << "case " << cases[i];
+  }
+}
+
+TEST(PaperStudies, Table3IsCasesEToI) {
+  const json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok());
+  const char* cases[] = {"e", "f", "g", "h", "i"};
+  ASSERT_EQ(points->size(), 5u);
+  for (int i = 0; i < 5; ++i) {
+    auto point = ccmpd::parse_spec((*points)[i].spec);
+    auto reference = ccmpd::parse_spec(ccmpd::test::read_json(ccmpd::test::source_path(std::string("jobs/bar1d/case_") + cases[i] + ".json")));
+    ASSERT_TRUE(point.ok() && reference.ok()) << "case " << cases[i];
+    EXPECT_DOUBLE_EQ(point->dx, reference->dx) << "case " << cases[i];
+    EXPECT_NEAR(point->horizon, reference->horizon, 1e-12) << "case " << cases[i];
+    EXPECT_NEAR(point->m, reference->m, 1e-9) << "case " << cases[i];
+    EXPECT_EQ(point->displacement.params, reference->displacement.params);
+    EXPECT_EQ(point->pd_min, reference->pd_min);
+  }
+}
+
+TEST(PaperStudies, Table9IsTheM8PlateCases) {
+  const json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table9.json"));
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok());
+  const char* cases[] = {"0p75", "0p375", "0p1875"};
+  ASSERT_EQ(points->size(), 3u);
+  for (int i = 0; i < 3; ++i) {
+    json c = ccmpd::test::read_json(ccmpd::test::source_path(std::string("jobs/plate2d/case_II_m8_delta_") + cases[i] + ".json"));
+    c.erase("name");
+    c.erase("description");
+    EXPECT_EQ((*points)[i].spec, c) << cases[i];
+  }
+}

@@ -1,0 +1,229 @@
+// JobExecutor with a fake launcher and a fake result writer: what reaches the store on success,
+// failure, cancel and lost lease.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <functional>
+
+#include "clock.hpp"
+#include "service/test_support.hpp"
+#include "store.hpp"
+#include "worker.hpp"
+
+using namespace ccmpd::server;
+using ccmpd::test::TempDir;
+using nlohmann::json;
+
+namespace {
+
+class FakeLauncher final : public Launcher {
+ public:
+  std::function<ChildResult(const LaunchSpec&, ChildWatcher&)> behaviour;
+  std::vector<LaunchSpec> launched;
+  ChildResult run(const LaunchSpec& spec, ChildWatcher& watcher) override {
+    launched.push_back(spec);
+    return behaviour(spec, watcher);
+  }
+};
+
+class FakeWriter final : public ResultWriter {
+ public:
+  std::vector<ResultFile> files;
+  std::vector<std::string> discarded;
+  std::function<void()> on_write;
+  ccmpd::Outcome<std::string> write(const ResultFile& f) override {
+    files.push_back(f);
+    if (on_write) on_write();
+    return std::string("/results/j" + std::to_string(f.job_id) + ".h5");
+  }
+  void discard(const std::string& path) override { discarded.push_back(path); }
+};
+
+const char* kResult = R"({"scene": "bar1d", "nodes": 3, "pd_nodes": 1, "horizon": 3.0, "m": 3.0, "dx": 1.0,
+  "sum_F": [-2.0e-7], "sum_abs_F": [4.0e-4], "e_r": [5.0e-4], "F_analytical": [-2.6e-7],
+  "spec_sha256": "abc", "code_version": "test", "history": [{"step": 0, "e_r": {"a": 0.1}}]})";
+
+struct WorkerTest : ::testing::Test {
+  TempDir dir;
+  FakeClock clock;
+  std::unique_ptr<Store> store;
+  FakeLauncher launcher;
+  FakeWriter writer;
+  WorkerConfig config;
+  std::atomic<bool> stopping{false};
+  std::int64_t job_id = 0;
+
+  void SetUp() override {
+    store = std::move(*Store::open(dir / "db.sqlite", clock));
+    config.work_dir = dir / "work";
+    config.engine = "/path/to/ccmpd";
+    config.heartbeat_s = 0.0;
+    config.limits.wall_s = 5;
+    job_id = store->submit_job(NewJob{"h", {{"scene", "bar1d"}}, "bar1d"}, false).id;
+  }
+  ExecOutcome run_one() {
+    auto claim = store->claim("w", 30);
+    EXPECT_TRUE(claim.has_value());
+    JobExecutor exec(*store, launcher, writer, clock, config);
+    return exec.execute(*claim, stopping);
+  }
+};
+
+ChildResult exited(int code, std::string out, std::string err = "") {
+  ChildResult r;
+  r.started = true;
+  r.exit_code = code;
+  r.out = std::move(out);
+  r.err_tail = std::move(err);
+  r.wall_s = 0.4;
+  r.cpu_s = 0.3;
+  r.max_rss_kb = 5000;
+  return r;
+}
+
+}  // namespace
+
+TEST(WorkerParsing, ReactionsCsv) {
+  std::vector<double> x, f;
+  std::vector<int> kind;
+  ASSERT_TRUE(parse_reactions_csv("node,x,kind,F\n0,0,FEM,1.5\n1,1,PD,-2.5e-3\n", 1, x, f, kind));
+  EXPECT_EQ(x, (std::vector<double>{0, 1}));
+  EXPECT_EQ(f, (std::vector<double>{1.5, -2.5e-3}));
+  EXPECT_EQ(kind, (std::vector<int>{0, 1}));
+  x.clear(); f.clear(); kind.clear();
+  ASSERT_TRUE(parse_reactions_csv("node,x,y,kind,F_x,F_y\n0,0,0.5,PD,1,2\n", 2, x, f, kind));
+  EXPECT_EQ(x, (std::vector<double>{0, 0.5}));
+  EXPECT_EQ(f, (std::vector<double>{1, 2}));
+  EXPECT_FALSE(parse_reactions_csv("node,x,kind,F\n0,0,FEM\n", 1, x, f, kind));
+}
+
+TEST(WorkerParsing, SummaryKeepsTheReportKeys) {
+  const json s = summarise_result(json::parse(kResult));
+  EXPECT_EQ(s["e_r"][0], 5.0e-4);
+  EXPECT_EQ(s["F_analytical"][0], -2.6e-7);
+  EXPECT_FALSE(s.contains("history"));
+}
+
+TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
+  launcher.behaviour = [](const LaunchSpec& spec, ChildWatcher& w) {
+    // The engine is asked to run the spec into an output directory.
+    EXPECT_EQ(spec.argv[1], "run");
+    EXPECT_TRUE(std::filesystem::exists(spec.argv[2]));
+    std::filesystem::create_directories(spec.argv[4]);
+    std::ofstream(spec.argv[4] + "/reactions.csv") << "node,x,kind,F\n0,0,FEM,1e-4\n1,1,PD,-1e-4\n";
+    w.on_stderr_line("[ 30%] reactions");
+    EXPECT_TRUE(w.keep_going());
+    return exited(0, kResult);
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+  const auto job = store->job(job_id);
+  EXPECT_EQ(job->status, "succeeded");
+  const auto result = store->result(job_id);
+  ASSERT_TRUE(result);
+  EXPECT_EQ(result->summary["e_r"][0], 5.0e-4);
+  EXPECT_EQ(result->h5_path, "/results/j1.h5");
+  EXPECT_EQ(result->stats.max_rss_kb, 5000);
+  ASSERT_EQ(writer.files.size(), 1u);
+  EXPECT_EQ(writer.files[0].reactions, (std::vector<double>{1e-4, -1e-4}));
+  EXPECT_EQ(writer.files[0].kind, (std::vector<int>{0, 1}));
+  EXPECT_EQ(writer.files[0].spec_hash, "abc");
+  EXPECT_EQ(store->history(job_id)[0]["e_r"]["a"], 0.1);
+  ASSERT_EQ(launcher.launched.size(), 1u);
+  EXPECT_EQ(launcher.launched[0].argv[0], "/path/to/ccmpd");
+  EXPECT_DOUBLE_EQ(launcher.launched[0].limits.wall_s, 5.0);
+  EXPECT_FALSE(std::filesystem::exists(dir / "work/j1.a1"));  // scratch removed
+}
+
+TEST_F(WorkerTest, ProgressReachesTheStoreWhileRunning) {
+  launcher.behaviour = [this](const LaunchSpec&, ChildWatcher& w) {
+    w.on_stderr_line("[ 80%] interface tractions");
+    w.keep_going();
+    const auto job = store->job(job_id);
+    EXPECT_DOUBLE_EQ(job->progress, 0.8);
+    EXPECT_EQ(job->stage, "interface tractions");
+    return exited(0, kResult);
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+}
+
+TEST_F(WorkerTest, InvalidSpecExitFailsWithTheMessage) {
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    return exited(2, "", "ccmpd: invalid spec x: /grid/dx: must be > 0\n");
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  const auto job = store->job(job_id);
+  EXPECT_EQ(job->status, "failed");
+  EXPECT_NE(job->error.find("invalid spec"), std::string::npos);
+  EXPECT_NE(job->error.find("/grid/dx"), std::string::npos);
+  EXPECT_TRUE(writer.files.empty());
+  EXPECT_EQ(store->result_count(), 0);
+}
+
+TEST_F(WorkerTest, CrashAndTimeoutFail) {
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    ChildResult r = exited(-1, "");
+    r.signal = SIGSEGV;
+    return r;
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_NE(store->job(job_id)->error.find("signal 11"), std::string::npos);
+  const auto second = store->submit_job(NewJob{"h2", {{"scene", "bar1d"}}, "bar1d"}, false).id;
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    ChildResult r = exited(-1, "");
+    r.signal = SIGKILL;
+    r.timed_out = true;
+    return r;
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_NE(store->job(second)->error.find("wall-time limit"), std::string::npos);
+}
+
+TEST_F(WorkerTest, GarbageOutputFails) {
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) { return exited(0, "not json"); };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_NE(store->job(job_id)->error.find("not a JSON"), std::string::npos);
+}
+
+TEST_F(WorkerTest, CancelWhileRunningKillsAndStoresNothing) {
+  launcher.behaviour = [this](const LaunchSpec&, ChildWatcher& w) {
+    EXPECT_TRUE(w.keep_going());
+    store->cancel_job(job_id);  // POST /v1/jobs/{id}/cancel from another thread
+    ChildResult r = exited(-1, "");
+    for (int i = 0; i < 10 && w.keep_going(); ++i) {}
+    r.stopped = !w.keep_going();
+    r.signal = SIGKILL;
+    EXPECT_TRUE(r.stopped);
+    return r;
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::lost);
+  EXPECT_EQ(store->job(job_id)->status, "cancelled");
+  EXPECT_TRUE(writer.files.empty());
+  EXPECT_EQ(store->result_count(), 0);
+}
+
+TEST_F(WorkerTest, LeaseLostBeforeCommitDiscardsTheFile) {
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) { return exited(0, kResult); };
+  writer.on_write = [this] {
+    clock.advance(60);  // the lease runs out while the file is written
+    store->requeue_expired();
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::lost);
+  EXPECT_EQ(store->job(job_id)->status, "queued");
+  EXPECT_EQ(store->result_count(), 0);
+  ASSERT_EQ(writer.discarded.size(), 1u);
+  EXPECT_EQ(writer.discarded[0], "/results/j1.h5");
+}
+
+TEST_F(WorkerTest, ShutdownReleasesTheJob) {
+  launcher.behaviour = [this](const LaunchSpec&, ChildWatcher& w) {
+    stopping = true;
+    ChildResult r = exited(-1, "");
+    r.stopped = !w.keep_going();
+    r.signal = SIGKILL;
+    return r;
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::released);
+  EXPECT_EQ(store->job(job_id)->status, "queued");
+  EXPECT_EQ(store->job(job_id)->attempts, 0);
+}
