@@ -22,6 +22,7 @@
 #include "micromodulus.hpp"
 #include "partial_area.hpp"
 #include "q4_element.hpp"
+#include "state_based.hpp"
 
 namespace ccmpd::plate2d {
 
@@ -328,62 +329,96 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& m) 
   return K;
 }
 
-std::vector<double> out_of_balance_map(const Model& m, const std::vector<double>& u) {
+namespace {
+
+// A FEM node's share of the cells that have PD corners (the sum of FEM rows over all nodes equals
+// the sum of these shares: every element is self-equilibrated).
+std::array<double, 2> fem_share(const Model& m, const std::vector<double>& u, long i, long j) {
+  const auto nx = static_cast<long>(m.nx()), ny = static_cast<long>(m.ny());
+  double fx = 0, fy = 0;
+  for (long ej = j - 1; ej <= j; ++ej)
+    for (long ei = i - 1; ei <= i; ++ei) {
+      if (ei < 0 || ej < 0 || ei >= nx - 1 || ej >= ny - 1) continue;
+      bool mixed = false;
+      for (const auto& cr : q4_corners)
+        mixed = mixed || m.kind[static_cast<std::size_t>((ej + cr[1]) * nx + ei + cr[0])] == NodeKind::pd;
+      if (!mixed) continue;
+      const int a = corner_of(static_cast<int>(i - ei), static_cast<int>(j - ej));
+      for (int c = 0; c < 4; ++c) {
+        const auto q = static_cast<std::size_t>((ej + q4_corners[c][1]) * nx + ei + q4_corners[c][0]);
+        const auto r0 = static_cast<std::size_t>(16 * a + 2 * c);
+        fx += m.ke[r0] * u[2 * q] + m.ke[r0 + 1] * u[2 * q + 1];
+        fy += m.ke[r0 + 8] * u[2 * q] + m.ke[r0 + 9] * u[2 * q + 1];
+      }
+    }
+  return {fx, fy};
+}
+
+// Calls share(p, i, j) for the nodes that can carry a share (within the stencil reach of the PD
+// box, PD nodes deeper inside it excluded) and stores what it returns.
+template <class Share>
+std::vector<double> map_over_band(const Model& m, const std::vector<double>& u, Share&& share) {
   const auto nx = static_cast<long>(m.nx()), ny = static_cast<long>(m.ny());
   std::vector<double> b(2 * m.nodes(), 0.0);
   const int reach = stencil_reach(m);
-  // Only nodes within reach of the PD box can carry a share.
   const long i0 = std::max(0L, static_cast<long>(m.pd_lo[0]) - reach - 1), i1 = std::min(nx - 1, static_cast<long>(m.pd_hi[0]) + reach + 1);
   const long j0 = std::max(0L, static_cast<long>(m.pd_lo[1]) - reach - 1), j1 = std::min(ny - 1, static_cast<long>(m.pd_hi[1]) + reach + 1);
   for (long j = j0; j <= j1; ++j)
     for (long i = i0; i <= i1; ++i) {
       const auto p = static_cast<std::size_t>(j * nx + i);
-      double fx = 0, fy = 0;
-      if (m.kind[p] == NodeKind::fem) {
-        // Its share of the cells with PD corners: sum of FEM rows = - (their PD-corner rows).
-        for (long ej = j - 1; ej <= j; ++ej)
-          for (long ei = i - 1; ei <= i; ++ei) {
-            if (ei < 0 || ej < 0 || ei >= nx - 1 || ej >= ny - 1) continue;
-            bool mixed = false;
-            for (const auto& cr : q4_corners)
-              mixed = mixed || m.kind[static_cast<std::size_t>((ej + cr[1]) * nx + ei + cr[0])] == NodeKind::pd;
-            if (!mixed) continue;
-            const int a = corner_of(static_cast<int>(i - ei), static_cast<int>(j - ej));
-            for (int c = 0; c < 4; ++c) {
-              const auto q = static_cast<std::size_t>((ej + q4_corners[c][1]) * nx + ei + q4_corners[c][0]);
-              const auto r0 = static_cast<std::size_t>(16 * a + 2 * c);
-              fx += m.ke[r0] * u[2 * q] + m.ke[r0 + 1] * u[2 * q + 1];
-              fy += m.ke[r0 + 8] * u[2 * q] + m.ke[r0 + 9] * u[2 * q + 1];
-            }
-          }
-      } else {
-        // PD nodes deeper than the reach inside the PD box have no FEM family node.
-        const bool deep = i - reach > static_cast<long>(m.pd_lo[0]) && i + reach < static_cast<long>(m.pd_hi[0]) &&
-                          j - reach > static_cast<long>(m.pd_lo[1]) && j + reach < static_cast<long>(m.pd_hi[1]);
-        if (deep) continue;
-        // Its bonds to FEM nodes (PD-PD bonds cancel in pairs).
-        for (const Bond& bd : m.bonds) {
-          const long ii = i + bd.di, jj = j + bd.dj;
-          if (ii < 0 || jj < 0 || ii >= nx || jj >= ny) continue;
-          const auto q = static_cast<std::size_t>(jj * nx + ii);
-          if (m.kind[q] != NodeKind::fem) continue;
-          const double ex = u[2 * p] - u[2 * q], ey = u[2 * p + 1] - u[2 * q + 1];
-          fx += bd.kxx * ex + bd.kxy * ey;
-          fy += bd.kxy * ex + bd.kyy * ey;
-        }
-      }
-      b[2 * p] = fx;
-      b[2 * p + 1] = fy;
+      const bool deep = i - reach > static_cast<long>(m.pd_lo[0]) && i + reach < static_cast<long>(m.pd_hi[0]) &&
+                        j - reach > static_cast<long>(m.pd_lo[1]) && j + reach < static_cast<long>(m.pd_hi[1]);
+      if (m.kind[p] == NodeKind::pd && deep) continue;  // no FEM family node
+      const auto f = m.kind[p] == NodeKind::fem ? fem_share(m, u, i, j) : share(p, i, j);
+      b[2 * p] = f[0];
+      b[2 * p + 1] = f[1];
     }
   return b;
 }
 
+}  // namespace
+
+std::vector<double> out_of_balance_map(const Model& m, const std::vector<double>& u) {
+  const auto nx = static_cast<long>(m.nx()), ny = static_cast<long>(m.ny());
+  // A PD node's share: its bonds to FEM nodes (PD-PD bonds cancel in pairs).
+  return map_over_band(m, u, [&](std::size_t p, long i, long j) {
+    double fx = 0, fy = 0;
+    for (const Bond& bd : m.bonds) {
+      const long ii = i + bd.di, jj = j + bd.dj;
+      if (ii < 0 || jj < 0 || ii >= nx || jj >= ny) continue;
+      const auto q = static_cast<std::size_t>(jj * nx + ii);
+      if (m.kind[q] != NodeKind::fem) continue;
+      const double ex = u[2 * p] - u[2 * q], ey = u[2 * p + 1] - u[2 * q + 1];
+      fx += bd.kxx * ex + bd.kxy * ey;
+      fy += bd.kxy * ex + bd.kyy * ey;
+    }
+    return std::array<double, 2>{fx, fy};
+  });
+}
+
+std::vector<double> out_of_balance_map_state_based(const Model& m, const lps::Model& sm, const std::vector<double>& u) {
+  const std::vector<double> theta = lps::dilatations(sm, u);
+  const double hA = sm.thickness * sm.area();
+  // A PD node's share: -h A_i sum over FEM j of (t_ij + t_ji) M_ij A_j^(i) (PD-PD pairs cancel).
+  return map_over_band(m, u, [&](std::size_t p, long, long) {
+    double fx = 0, fy = 0;
+    for (std::size_t s = 0; s < sm.S(); ++s) {
+      if (sm.alive[p * sm.S() + s] == 0) continue;
+      const auto q = static_cast<std::size_t>(sm.neighbour(p, s));
+      if (sm.kind[q] != NodeKind::fem) continue;
+      const double e = lps::bond_stretch(sm, u, p, s) * sm.r[s];
+      const double tij = lps::force_scalar(sm.kappa, sm.mu, sm.mvol[p], sm.omega, theta[p], sm.r[s], e);
+      const double tji = lps::force_scalar(sm.kappa, sm.mu, sm.mvol[q], sm.omega, theta[q], sm.r[s], e);
+      const double f = hA * (tij + tji) * sm.stencil[s].area;
+      fx -= f * sm.Mx[s];
+      fy -= f * sm.My[s];
+    }
+    return std::array<double, 2>{fx, fy};
+  });
+}
+
 std::vector<Error> check(const Spec& spec) {
   std::vector<Error> errors;
-  if (spec.pd_model.type == PdModelType::state_based) {
-    errors.push_back({"/pd_model/type", "plate2d implements the bond-based model only so far (state-based: issue 4)"});
-    return errors;
-  }
   const double delta = spec.horizon, tol = 1e-9 * spec.dx;
   const auto grid = UniformGrid::make(2, spec.size, spec.dx);
   for (std::size_t k = 0; k < 2; ++k) {
@@ -479,14 +514,23 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   const auto t0 = Clock::now();
   Result r;
   const auto tg = Clock::now();
-  const double gamma = spec.pd_model.gamma ? *spec.pd_model.gamma : gamma_auto(spec.horizon, spec.dx, spec.pd_model.alpha);
+  const bool state_based = spec.pd_model.type == PdModelType::state_based;
+  // gamma (B.39) belongs to the bond-based model; the state-based model has none (contract).
+  const double gamma = state_based ? 1.0
+                       : spec.pd_model.gamma ? *spec.pd_model.gamma
+                                             : gamma_auto(spec.horizon, spec.dx, spec.pd_model.alpha);
   const double gamma_s = seconds_since(tg);
   const auto tm = Clock::now();
   const Model model = Model::from_spec(spec, gamma);
+  std::optional<lps::Model> lps_model;  // state-based: LPS rows (solver/state_based.hpp), omega = 1
+  if (state_based) {
+    lps_model = lps::Model::make(model.grid, model.E, model.nu, model.thickness, model.delta, 1.0);
+    lps_model->kind = model.kind;
+  }
   const double model_s = seconds_since(tm);
   auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
   if (!field) return field.errors();
-  if (std::fabs(model.nu - 1.0 / 3.0) > 1e-12) {
+  if (!state_based && std::fabs(model.nu - 1.0 / 3.0) > 1e-12) {
     char nu[32];
     std::snprintf(nu, sizeof nu, "%.17g", model.nu);
     r.warnings.push_back(std::string("bond-based PD in 2D has nu = 1/3 (A.20, A.28) but material.nu = ") + nu +
@@ -521,7 +565,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   // An imposed-displacement scene needs only K u: no factorization, no solve.
   progress.report(0.3, "reactions F = K u");
   const auto ta = Clock::now();
-  std::vector<double> F = apply_stiffness(model, u);
+  std::vector<double> F = state_based ? lps::reactions_from_laws(*lps_model, u) : apply_stiffness(model, u);
   const double apply_s = seconds_since(ta);
 
   r.scene = spec.scene;
@@ -529,14 +573,14 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   r.horizon = model.delta;
   r.m = spec.m;
   r.dx = model.grid.dx;
-  r.gamma = gamma;
+  if (!state_based) r.gamma = gamma;
   r.pd_nodes = static_cast<std::size_t>(std::count(model.kind.begin(), model.kind.end(), NodeKind::pd));
   r.reactions = std::move(F);
   summarise_reactions(r, 2);
 
   progress.report(0.7, "out-of-balance map");
   const auto tb = Clock::now();
-  std::vector<double> b = out_of_balance_map(model, u);
+  std::vector<double> b = state_based ? out_of_balance_map_state_based(model, *lps_model, u) : out_of_balance_map(model, u);
   // Buckets: the four sides of Gamma and the four corner zones (within delta + dx of a corner).
   const double dx = model.grid.dx;
   const double X0 = model.grid.coord(model.pd_lo[0]) - dx / 2, X1 = model.grid.coord(model.pd_hi[0]) + dx / 2;
@@ -577,19 +621,21 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
     itf.position = pos[s];
     itf.normal = {nrm[s][0], nrm[s][1]};
     itf.extent = along == 0 ? std::vector<double>{X0, X1} : std::vector<double>{Y0, Y1};
-    const auto an = analytic_out_of_balance(*field, along, pos[s], itf.extent[0], itf.extent[1], K, model.delta,
-                                            model.thickness, std::fmin(dx, model.delta) / 4);
     itf.extra["side"] = side_names[s];
-    itf.extra["F_analytical"] = an.F;
-    itf.extra["F_analytical_excluded_length"] = an.excluded;
-    itf.extra["F_analytical_distributional"] = an.F_distributional;
+    if (!state_based) {  // (74)/(77) are the bond-based leading terms
+      const auto an = analytic_out_of_balance(*field, along, pos[s], itf.extent[0], itf.extent[1], K, model.delta,
+                                              model.thickness, std::fmin(dx, model.delta) / 4);
+      itf.extra["F_analytical"] = an.F;
+      itf.extra["F_analytical_excluded_length"] = an.excluded;
+      itf.extra["F_analytical_distributional"] = an.F_distributional;
+      F_total[0] += an.F[0];
+      F_total[1] += an.F[1];
+    }
     itf.extra["out_of_balance"] = side_sum[static_cast<std::size_t>(s)];
     itf.extra["out_of_balance_nodes"] = side_nodes[static_cast<std::size_t>(s)];
-    F_total[0] += an.F[0];
-    F_total[1] += an.F[1];
     r.interfaces.push_back(itf);
   }
-  r.F_analytical = std::vector<double>{F_total[0], F_total[1]};
+  if (!state_based) r.F_analytical = std::vector<double>{F_total[0], F_total[1]};
   nlohmann::json corners = nlohmann::json::array();
   const char* corner_names[4] = {"lower_left", "lower_right", "upper_left", "upper_right"};
   const double cpos[4][2] = {{X0, Y0}, {X1, Y0}, {X0, Y1}, {X1, Y1}};
@@ -607,7 +653,8 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
     r.node_kind[p] = static_cast<int>(model.kind[p]);
   }
   r.node_out_of_balance = std::move(b);
-  r.extra["micromodulus_c"] = model.c;
+  if (!state_based) r.extra["micromodulus_c"] = model.c;
+  r.extra["pd_model"] = state_based ? "state_based (linearized LPS, omega = 1, solver/state_based.hpp)" : "bond_based";
   r.extra["operator"] = "matrix-free";
   r.extra["family_size"] = model.bonds.size();
   r.extra["thickness_convention"] = "FEM and PD rows both carry the thickness h (PD: h A_i sum_j ...)";

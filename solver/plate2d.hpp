@@ -1,8 +1,9 @@
 #pragma once
 // Scene plate2d: the 2D plane-stress plate of section 4.2 — Q4 FEM everywhere, linear bond-based PD
-// in a rectangular PD region, coupled by the rule of solver/coupling.hpp; reactions F = K u for an
-// imposed displacement field, the out-of-balance (86), the analytical leading terms (74)/(77), and
-// the per-node out-of-balance map.
+// (or, with pd_model.type = "state_based", the LPS rows of state_based.hpp) in a rectangular PD
+// region, coupled by the rule of solver/coupling.hpp; reactions F = K u for an imposed displacement
+// field, the out-of-balance (86), the analytical leading terms (74)/(77), and the per-node
+// out-of-balance map. docs/plate2d.md.
 #include <Eigen/SparseCore>
 
 #include <array>
@@ -13,6 +14,10 @@
 #include "progress.hpp"
 #include "result.hpp"
 #include "spec.hpp"
+
+namespace ccmpd::lps {
+struct Model;
+}
 
 namespace ccmpd::plate2d {
 
@@ -69,6 +74,11 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& mod
 /// have both FEM and PD corners; PD node -> its bonds to FEM nodes. sum_i b_i = sum_i F_i exactly
 /// (elements and PD-PD bonds are self-equilibrated), and b vanishes away from the interface.
 std::vector<double> out_of_balance_map(const Model& model, const std::vector<double>& u);
+
+/// The same map for the state-based rows: a PD node's share is -h A_i sum over FEM nodes j of
+/// (t_ij + t_ji) M_ij A_j^(i) (the contract's state-based convention); FEM shares as above.
+std::vector<double> out_of_balance_map_state_based(const Model& model, const lps::Model& lps_model,
+                                                   const std::vector<double>& u);
 
 /// Leading coefficient of the traction discrepancy (72)/(75): 2E/(5 pi) (6 - alpha)/(7 - alpha).
 double traction_discrepancy_2d(double E, double alpha);

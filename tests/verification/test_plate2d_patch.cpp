@@ -179,8 +179,8 @@ TEST(Plate2dCheck, PdRegionRules) {
   EXPECT_TRUE(names(errors_of(thin), "/pd_region/max/0"));
   json flipped = ok; flipped["pd_region"]["min"][1] = 25;
   EXPECT_TRUE(names(errors_of(flipped), "/pd_region/max/1"));
-  json sb = ok; sb["pd_model"]["type"] = "state_based";
-  EXPECT_TRUE(names(errors_of(sb), "/pd_model/type"));
+  json sb = ok; sb["pd_model"]["type"] = "state_based";  // contract: plate2d takes both models
+  EXPECT_TRUE(errors_of(sb).empty());
   json three = ok; three["pd_region"]["min"] = {8, 14, 0};
   EXPECT_FALSE(errors_of(three).empty());
 }
@@ -222,4 +222,47 @@ TEST(Plate2dOutput, ContractKeysAndOutOfBalanceCsv) {
   EXPECT_EQ(rows, expected_rows);
   EXPECT_GT(rows, 100u);
   EXPECT_NEAR(sx, r.sum_F[0], 1e-12);
+}
+
+TEST(Plate2dStateBased, PatchTestsForAnyPoissonRatio) {
+  // The LPS rows (omega = 1, no gamma) pass the linear patch tests for any nu, m = 3 and 4.
+  for (double nu : {1.0 / 3.0, 0.25})
+    for (int m = 3; m <= 4; ++m)
+      for (const auto& pt : patches) {
+        json doc = plate_spec(m, pt.u1, pt.u2);
+        doc["pd_model"] = {{"type", "state_based"}};
+        doc["material"]["nu"] = nu;
+        const Result r = run_or_fail(parse_or_fail(doc));
+        EXPECT_FALSE(r.gamma.has_value());
+        EXPECT_TRUE(r.warnings.empty());
+        double interior = 0, boundary = 0;
+        for (std::size_t p = 0; p < r.nodes; ++p) {
+          const double f = std::hypot(r.reactions[2 * p], r.reactions[2 * p + 1]);
+          double& slot = on_plate_boundary(r, p, 24, 34) ? boundary : interior;
+          slot = std::fmax(slot, f);
+        }
+        if (pt.rigid) {
+          EXPECT_LT(std::fmax(interior, boundary), 1e-14) << pt.name << " nu " << nu << " m " << m;
+        } else {
+          EXPECT_LE(interior, 1e-12 * boundary) << pt.name << " nu " << nu << " m " << m;
+          EXPECT_LE(r.e_r[0], 1e-11) << pt.name;
+          EXPECT_LE(r.e_r[1], 1e-11) << pt.name;
+        }
+      }
+}
+
+TEST(Plate2dStateBased, CaseIIImbalanceAndMap) {
+  json doc = ccmpd::testing::load_json("jobs/plate2d/case_II.json");
+  doc["pd_model"] = {{"type", "state_based"}};
+  const Result r = run_or_fail(parse_or_fail(doc));
+  EXPECT_LT(r.e_r[0], 1e-13);
+  EXPECT_GT(r.e_r[1], 1e-5);  // the quadratic field over the straight side is out of balance here too
+  double sum[2] = {0, 0};
+  for (std::size_t p = 0; p < r.nodes; ++p) {
+    sum[0] += r.node_out_of_balance[2 * p];
+    sum[1] += r.node_out_of_balance[2 * p + 1];
+  }
+  for (int k = 0; k < 2; ++k)
+    EXPECT_NEAR(sum[k], r.sum_F[static_cast<std::size_t>(k)], 1e-14 + 1e-12 * r.sum_abs_F[static_cast<std::size_t>(k)]);
+  EXPECT_FALSE(r.F_analytical.has_value());  // (74)/(77) are the bond-based leading terms
 }
