@@ -445,6 +445,17 @@ std::vector<Error> check(const Spec& spec) {
   return errors;
 }
 
+double memory_bytes(const Spec& spec) {
+  const auto grid = UniformGrid::make(2, spec.size, spec.dx);
+  const auto n = static_cast<double>(grid.nodes());
+  double per_node = 4 * 2 * 8.0 + 3 * 4.0;  // u, F, coordinates, map; three kind arrays
+  if (spec.pd_model.type == PdModelType::state_based) {
+    const double S = static_cast<double>(family_stencil(spec.horizon, spec.dx).size());
+    per_node += S + 3 * 8.0;  // alive bonds, m, theta, one more 2-vector of scratch
+  }
+  return n * per_node * 1.25;  // allocator slack
+}
+
 namespace {
 
 // Second derivative d2 u_k / dx_a dx_b at a point, or nothing where the stencil straddles a kink

@@ -86,4 +86,9 @@ double traction_discrepancy_2d(double E, double alpha);
 std::vector<Error> check(const Spec& spec);
 Outcome<Result> run(const Spec& spec, Progress& progress);
 
+/// Peak memory of run(), estimated before allocating (the resource guard of run.cpp): per node u,
+/// F, coordinates and the out-of-balance map (2 doubles each), kinds; state-based adds the bond
+/// state (one byte per family member), weighted volume and dilatation.
+double memory_bytes(const Spec& spec);
+
 }  // namespace ccmpd::plate2d

@@ -266,3 +266,15 @@ TEST(Plate2dStateBased, CaseIIImbalanceAndMap) {
     EXPECT_NEAR(sum[k], r.sum_F[static_cast<std::size_t>(k)], 1e-14 + 1e-12 * r.sum_abs_F[static_cast<std::size_t>(k)]);
   EXPECT_FALSE(r.F_analytical.has_value());  // (74)/(77) are the bond-based leading terms
 }
+
+TEST(Plate2dResources, MemoryEstimateCoversTheRun) {
+  // Table 9's largest case peaks at ~112 MB (docs/benchmarks.md); the estimate must cover it and
+  // stay far from the CSR's 2.6 GB; the state-based bond state adds a byte per family member.
+  json doc = ccmpd::testing::load_json("jobs/plate2d/case_II_m8_delta_0p1875.json");
+  const double bond = plate2d::memory_bytes(parse_or_fail(doc));
+  EXPECT_GT(bond, 112e6);
+  EXPECT_LT(bond, 300e6);
+  doc["pd_model"] = {{"type", "state_based"}};
+  const double state = plate2d::memory_bytes(parse_or_fail(doc));
+  EXPECT_GT(state - bond, 1487275.0 * 240);
+}
