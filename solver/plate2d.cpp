@@ -421,6 +421,13 @@ std::vector<Error> check(const Spec& spec) {
   std::vector<Error> errors;
   const double delta = spec.horizon, tol = 1e-9 * spec.dx;
   const auto grid = UniformGrid::make(2, spec.size, spec.dx);
+  auto num = [](double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.12g", v);
+    return std::string(b);
+  };
+  const char* before_side[2] = {"to its left (x)", "below it (y)"};
+  const char* after_side[2] = {"to its right (x)", "above it (y)"};
   for (std::size_t k = 0; k < 2; ++k) {
     const std::string ks = std::to_string(k);
     const double lo = spec.pd_min[k], hi = spec.pd_max[k];
@@ -428,15 +435,16 @@ std::vector<Error> check(const Spec& spec) {
     const double L = grid.coord(grid.n[k] - 1);
     const std::size_t before = errors.size();
     if (lo > hi) errors.push_back({"/pd_region/max/" + ks, "must not be below pd_region.min/" + ks});
-    if (lo < -tol || lo > L + tol) errors.push_back({"/pd_region/min/" + ks, "lies outside the grid [0, " + std::to_string(L) + "]"});
-    if (hi < -tol || hi > L + tol) errors.push_back({"/pd_region/max/" + ks, "lies outside the grid [0, " + std::to_string(L) + "]"});
+    if (lo < -tol || lo > L + tol) errors.push_back({"/pd_region/min/" + ks, "lies outside the grid nodes [0, " + num(L) + "]"});
+    if (hi < -tol || hi > L + tol) errors.push_back({"/pd_region/max/" + ks, "lies outside the grid nodes [0, " + num(L) + "]"});
     if (errors.size() != before) continue;
     if (hi - lo < delta - tol)
-      errors.push_back({"/pd_region/max/" + ks, "the PD region must be at least one horizon long along axis " + ks});
+      errors.push_back({"/pd_region/max/" + ks, "the PD region must be at least one horizon (" + num(delta) + ") long along axis " + ks});
     if (lo - delta < -tol)
-      errors.push_back({"/pd_region/min/" + ks, "needs at least one horizon of CCM below it along axis " + ks});
+      errors.push_back({"/pd_region/min/" + ks, std::string("needs at least one horizon (") + num(delta) + ") of CCM " + before_side[k]});
     if (hi + delta > L + tol)
-      errors.push_back({"/pd_region/max/" + ks, "needs at least one horizon of CCM above it along axis " + ks + " (last node at " + std::to_string(L) + ")"});
+      errors.push_back({"/pd_region/max/" + ks, std::string("needs at least one horizon (") + num(delta) + ") of CCM " + after_side[k] +
+                                                    "; the last node is at " + num(L)});
   }
   if (!errors.empty()) return errors;
   const auto kinds = classify_box(grid, spec.pd_min, spec.pd_max);
