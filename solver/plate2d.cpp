@@ -108,23 +108,27 @@ double traction_discrepancy_2d(double E, double alpha) {
 
 std::array<double, 2> tau_num_b38(double E, double delta, double dx, double alpha,
                                   const std::function<std::array<double, 2>(double, double)>& u,
-                                  double x0, double y0) {
+                                  double x0, double y0, int normal_axis) {
   const double c = micromodulus_2d(E, delta, alpha);
   const int reach = static_cast<int>(std::ceil(delta / dx + 0.5)) + 1;
+  // Offsets across (n) and along (t) the interface; normal_axis 1: n = e2 (B.36)-(B.38), 0: n = e1.
+  auto point = [&](double along, double across) {
+    return normal_axis == 1 ? std::array<double, 2>{x0 + along, y0 + across} : std::array<double, 2>{x0 + across, y0 + along};
+  };
   std::array<double, 2> tau{0.0, 0.0};
-  // (B.36): PD nodes (x0, y0 - (k + 1/2) dx) within delta below the interface.
+  // (B.36): PD nodes x0 - (k + 1/2) dx n within delta on the PD side.
   for (int k = 0; (k + 0.5) * dx < delta * (1 - 1e-12); ++k) {
-    const double xi_ = x0, yi = y0 - (k + 0.5) * dx;
-    const auto ui = u(xi_, yi);
-    // (B.37): FEM nodes (x0 + a dx, y0 + (b + 1/2) dx) above it; those whose cells miss the disk
+    const auto xi_ = point(0.0, -(k + 0.5) * dx);
+    const auto ui = u(xi_[0], xi_[1]);
+    // (B.37): FEM nodes x0 + a dx t + (b + 1/2) dx n across it; those whose cells miss the disk
     // have A_j^(i) = 0 (no chi_delta cut-off: the family is every node whose cell meets the disk).
     for (int b = 0; b * dx < delta; ++b)
       for (int a = -reach; a <= reach; ++a) {
-        const double xj = x0 + a * dx, yj = y0 + (b + 0.5) * dx;
-        const double sx = xj - xi_, sy = yj - yi;
+        const auto xj = point(a * dx, (b + 0.5) * dx);
+        const double sx = xj[0] - xi_[0], sy = xj[1] - xi_[1];
         const double A = cell_partial_area(delta, dx, sx, sy);
         if (A <= 0.0) continue;
-        const auto uj = u(xj, yj);
+        const auto uj = u(xj[0], xj[1]);
         const double r = std::hypot(sx, sy);
         const double w = micromodulus_at(c, alpha, r) * A * dx;
         const double proj = sx * (uj[0] - ui[0]) + sy * (uj[1] - ui[1]);

@@ -52,9 +52,10 @@ struct Model {
 /// Numerical nonlocal traction (B.38) across a horizontal interface at x0 = (x0, y0), normal e2,
 /// with the node sets (B.36) (PD column below) and (B.37) (FEM nodes above whose cells meet the
 /// horizon): sum_i sum_j lambda(|xi|) xi (x) xi (u_j - u_i) A_j^(i) dx, with c from (A.31), no gamma.
+/// normal_axis = 0: the vertical interface of Fig. B.28b (normal e1, PD row to the left).
 std::array<double, 2> tau_num_b38(double E, double delta, double dx, double alpha,
                                   const std::function<std::array<double, 2>(double, double)>& u,
-                                  double x0, double y0);
+                                  double x0, double y0, int normal_axis = 1);
 
 /// gamma = tau_2 / tau_2^num (B.39) for the linear field of table B.13 (u2 = d (y - Y1)/(YB - Y1),
 /// d = 0.5, Y1 = 12.75, YB = 15) at x0 = (11.5, 24.125), where tau_2 = t_2 = 9E/8 du2/dy (B.29b,

@@ -45,6 +45,27 @@ TEST(Plate2dTableB14, NonlocalTractionsLinearAndQuadratic) {
   }
 }
 
+TEST(Plate2dTableB14, VerticalInterfaceSwapsTheComponents) {
+  // The fields of table B.13 on u1, varying in x, across a vertical interface (Fig. B.28b): the
+  // x-component carries the traction, the y-component is rounding.
+  const double E = 1.0, delta = 0.75, alpha = 3.0;
+  auto lin_h = [](double, double y) { return std::array<double, 2>{0.0, 0.5 * (y - 12.75) / 2.25}; };
+  auto lin_v = [](double x, double) { return std::array<double, 2>{0.5 * (x - 12.75) / 2.25, 0.0}; };
+  auto quad_h = [](double x, double y) { return std::array<double, 2>{0.0, (-(x - 11.5) * (x - 11.5) - (y - 23.0) * (y - 23.0) + 2.25 * 2.25) / 225.0}; };
+  auto quad_v = [](double x, double y) { return std::array<double, 2>{(-(y - 11.5) * (y - 11.5) - (x - 23.0) * (x - 23.0) + 2.25 * 2.25) / 225.0, 0.0}; };
+  for (int m : {3, 8}) {
+    const double dx = delta / m;
+    const auto h1 = plate2d::tau_num_b38(E, delta, dx, alpha, lin_h, 11.5, 24.125);
+    const auto v1 = plate2d::tau_num_b38(E, delta, dx, alpha, lin_v, 24.125, 11.5, 0);
+    const auto h2 = plate2d::tau_num_b38(E, delta, dx, alpha, quad_h, 11.5, 24.125);
+    const auto v2 = plate2d::tau_num_b38(E, delta, dx, alpha, quad_v, 24.125, 11.5, 0);
+    EXPECT_NEAR(v1[0], h1[1], 1e-14) << "m = " << m;
+    EXPECT_NEAR(v2[0], h2[1], 1e-14) << "m = " << m;
+    EXPECT_LT(std::fabs(v1[1]), 1e-13);
+    EXPECT_LT(std::fabs(v2[1]), 1e-13);
+  }
+}
+
 TEST(Plate2dTable6, CaseIBilinearOverAStraightInterface) {
   const Result r = run_job("jobs/plate2d/case_I.json");
   EXPECT_EQ(r.nodes, 97u * 137u);
