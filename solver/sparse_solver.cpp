@@ -63,8 +63,9 @@ Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
       return Error{"", "symbolic analysis failed: " + umfpack_status(st), ErrorKind::numerical};
     }
   }
+  Ax_.assign(K.valuePtr(), K.valuePtr() + nnz);
   const auto t1 = Clock::now();
-  const long st = umfpack_dl_numeric(Ap_.data(), Ai_.data(), K.valuePtr(), symbolic_, &numeric_, control, info);
+  const long st = umfpack_dl_numeric(Ap_.data(), Ai_.data(), Ax_.data(), symbolic_, &numeric_, control, info);
   stats_.factor_s = since(t1);
   stats_.rcond = info[UMFPACK_RCOND];
   if (st != UMFPACK_OK) {
@@ -94,7 +95,7 @@ Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
   const auto t0 = Clock::now();
   std::vector<double> x(b.size(), 0.0);
   auto one = [&](const double* rhs, double* out) {
-    return umfpack_dl_solve(UMFPACK_At, Ap_.data(), Ai_.data(), K_->valuePtr(), out, rhs, numeric_, control, info);
+    return umfpack_dl_solve(UMFPACK_At, Ap_.data(), Ai_.data(), Ax_.data(), out, rhs, numeric_, control, info);
   };
   long st = one(b.data(), x.data());
   if (st != UMFPACK_OK) return Error{"", "solve failed: " + umfpack_status(st), ErrorKind::numerical};
@@ -115,6 +116,76 @@ Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
   stats_.solve_s = since(t0);
   if (!std::isfinite(stats_.residual))
     return Error{"", "solve produced non-finite values", ErrorKind::numerical};
+  return x;
+}
+
+bool SparseLU::precondition(const double* v, double* z) const {
+  double control[UMFPACK_CONTROL], info[UMFPACK_INFO];
+  umfpack_dl_defaults(control);
+  control[UMFPACK_IRSTEP] = 0;
+  return umfpack_dl_solve(UMFPACK_At, Ap_.data(), Ai_.data(), Ax_.data(), z, v, numeric_, control, info) == UMFPACK_OK;
+}
+
+Outcome<std::vector<double>> SparseLU::solve_nearby(const CsrMatrix& K, const std::vector<double>& b, double tol, int max_iter,
+                                                    int& iterations) {
+  iterations = 0;
+  if (numeric_ == nullptr) return Error{"", "solve_nearby before factorize", ErrorKind::internal};
+  const auto n = static_cast<Eigen::Index>(b.size());
+  if (K.rows() != n || static_cast<std::size_t>(Ap_.size()) != b.size() + 1)
+    return Error{"", "solve_nearby: size differs from the factorized matrix", ErrorKind::internal};
+  const auto t0 = Clock::now();
+  using Vec = Eigen::VectorXd;
+  Eigen::Map<const Vec> B(b.data(), n);
+  const double nb = B.norm();
+  std::vector<double> x(b.size(), 0.0);
+  if (nb == 0.0) return x;
+  // Right preconditioning: K M^-1 y = b, x = M^-1 y; Arnoldi on K M^-1 with Givens rotations.
+  const int m = max_iter;
+  std::vector<Vec> V;
+  V.reserve(static_cast<std::size_t>(m + 1));
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(m + 1, m);
+  Vec cs = Vec::Zero(m), sn = Vec::Zero(m), g = Vec::Zero(m + 1);
+  V.push_back(B / nb);
+  g[0] = nb;
+  Vec z(n), w(n);
+  int k = 0;
+  bool converged = false;
+  for (; k < m; ++k) {
+    if (!precondition(V[static_cast<std::size_t>(k)].data(), z.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
+    w = K * z;
+    for (int i = 0; i <= k; ++i) {  // modified Gram-Schmidt
+      H(i, k) = w.dot(V[static_cast<std::size_t>(i)]);
+      w -= H(i, k) * V[static_cast<std::size_t>(i)];
+    }
+    const double hk1 = w.norm();
+    H(k + 1, k) = hk1;
+    for (int i = 0; i < k; ++i) {
+      const double t = cs[i] * H(i, k) + sn[i] * H(i + 1, k);
+      H(i + 1, k) = -sn[i] * H(i, k) + cs[i] * H(i + 1, k);
+      H(i, k) = t;
+    }
+    const double r = std::hypot(H(k, k), H(k + 1, k));
+    cs[k] = H(k, k) / r;
+    sn[k] = H(k + 1, k) / r;
+    H(k, k) = r;
+    H(k + 1, k) = 0.0;
+    g[k + 1] = -sn[k] * g[k];
+    g[k] = cs[k] * g[k];
+    if (std::fabs(g[k + 1]) / nb <= 0.1 * tol || hk1 == 0.0) { ++k; converged = true; break; }
+    V.push_back(w / hk1);
+  }
+  iterations = k;
+  // y = H^-1 g (upper triangular k x k), x = M^-1 (V y).
+  Vec y = H.topLeftCorner(k, k).triangularView<Eigen::Upper>().solve(g.head(k));
+  Vec vy = Vec::Zero(n);
+  for (int i = 0; i < k; ++i) vy += y[i] * V[static_cast<std::size_t>(i)];
+  if (!precondition(vy.data(), x.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
+  stats_.residual = relative_residual(K, x, b);
+  stats_.solve_s = since(t0);
+  stats_.refinements = 0;
+  if (!converged && stats_.residual > tol)
+    return Error{"", "GMRES did not converge in " + std::to_string(m) + " iterations", ErrorKind::numerical};
+  if (stats_.residual > tol) return Error{"", "GMRES residual " + format_number(stats_.residual) + " above tolerance", ErrorKind::numerical};
   return x;
 }
 

@@ -43,12 +43,23 @@ class SparseLU {
   /// x with K x = b, residual checked (and refined) against the factorized K.
   Outcome<std::vector<double>> solve(const std::vector<double>& b);
 
+  /// x with K x = b for a matrix K near the factorized one (same size, any pattern): GMRES without
+  /// restart, right-preconditioned by this factorization (K0^-1 K = I + a low-rank, small change
+  /// when bonds break, so few iterations). Converged when ||K x - b|| / ||b|| <= tol; an error
+  /// (ErrorKind::numerical) after max_iter iterations, so that the caller refactorizes.
+  /// `iterations` gets the count either way.
+  Outcome<std::vector<double>> solve_nearby(const CsrMatrix& K, const std::vector<double>& b, double tol, int max_iter,
+                                            int& iterations);
+
+  bool factorized() const { return numeric_ != nullptr; }
   const SolveStats& stats() const { return stats_; }
 
  private:
   SolverOptions options_;
   const CsrMatrix* K_ = nullptr;
   std::vector<long> Ap_, Ai_;  // the pattern (CSR of K = CSC of K^T), 64-bit
+  std::vector<double> Ax_;     // the values that were factorized
+  bool precondition(const double* v, double* z) const;  // z = K0^-1 v
   void* symbolic_ = nullptr;
   void* numeric_ = nullptr;
   SolveStats stats_;

@@ -44,7 +44,7 @@ Params params_from_spec(const Spec& spec) {
   p.B = point(sup, "B", {Lx, 0.0});
   p.C = point(sup, "C", {0.5 * spec.size[0], Ly});
   const json& load = object_or_empty(d, "loading");
-  p.final_displacement = load.value("final_displacement", 0.006);
+  p.final_displacement = load.value("final_displacement", 0.012);
   p.steps = static_cast<int>(load.value("steps", 1000.0));
   const json& pc = object_or_empty(d, "precrack");
   p.crack_x = pc.value("x", 0.5 * spec.size[0]);
@@ -58,6 +58,7 @@ Params params_from_spec(const Spec& spec) {
   p.seed_radius = fr.value("seed_radius", 3.0 * spec.horizon);
   p.seed_fraction = fr.value("seed_fraction", 0.5);
   p.scheme2 = fr.value("scheme2", true);
+  p.update_iterations = static_cast<int>(fr.value("update_iterations", 8.0));
   const json& sn = object_or_empty(d, "snapshots");
   std::set<int> steps;
   if (sn.contains("steps"))
@@ -147,12 +148,12 @@ struct UnitSolution {
 
 struct Counters {
   double assemble_s = 0, reduce_s = 0, analyse_s = 0, factor_s = 0, solve_s = 0, check_s = 0, post_s = 0;
-  int factorizations = 0, symbolic_reused = 0;
+  int factorizations = 0, symbolic_reused = 0, gmres_solves = 0, gmres_iterations = 0;
   double worst_residual = 0, min_rcond = 1.0;
 };
 
 std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std::vector<DofConstraint>& bc, UnitSolution& out,
-                                             Counters& c) {
+                                             Counters& c, int update_iterations) {
   auto t = Clock::now();
   out.K = lps::assemble(model);
   c.assemble_s += since(t);
@@ -165,6 +166,21 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
   out.sys.Kff = std::move(sys->Kff);
   out.sys.Kfc = std::move(sys->Kfc);
   c.reduce_s += since(t);
+  const auto rhs = reduced_rhs(out.sys, 1.0);
+  if (update_iterations > 0 && out.lu.factorized()) {
+    // The bond state changed a little: GMRES preconditioned by the last factorization.
+    int it = 0;
+    auto x = out.lu.solve_nearby(out.sys.Kff, rhs, 1e-12, update_iterations, it);
+    c.gmres_iterations += it;
+    c.solve_s += out.lu.stats().solve_s;
+    if (x) {
+      ++c.gmres_solves;
+      c.worst_residual = std::max(c.worst_residual, out.lu.stats().residual);
+      out.u = expand(out.sys, *x, 1.0, 2 * model.nodes());
+      out.F = apply_operator(out.K, out.u);
+      return std::nullopt;
+    }
+  }
   auto f = out.lu.factorize(out.sys.Kff);
   if (!f) return f.errors();
   const auto& st = out.lu.stats();
@@ -173,7 +189,7 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
   ++c.factorizations;
   c.symbolic_reused += st.reused_symbolic ? 1 : 0;
   c.min_rcond = std::min(c.min_rcond, st.rcond);
-  auto x = out.lu.solve(reduced_rhs(out.sys, 1.0));
+  auto x = out.lu.solve(rhs);
   if (!x) return x.errors();
   c.solve_s += out.lu.stats().solve_s;
   c.worst_residual = std::max(c.worst_residual, out.lu.stats().residual);
@@ -257,7 +273,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
     int breaks_step = 0, solves_step = 0;
     while (true) {
       if (changed) {
-        if (auto e = solve_unit(model, bc, s1, cnt)) return *e;
+        if (auto e = solve_unit(model, bc, s1, cnt, P.update_iterations)) return *e;
         ++solves_step;
         const auto tc = Clock::now();
         std::vector<std::uint8_t> pd(n, 0);
@@ -311,7 +327,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         if (model.kind[p] == NodeKind::pd) kind2[p] = NodeKind::pd;
       lps::Model m2 = model;
       m2.kind = kind2;
-      if (auto e = solve_unit(m2, bc, s2, cnt)) return *e;
+      if (auto e = solve_unit(m2, bc, s2, cnt, P.update_iterations)) return *e;
       changed_since_s2 = false;
     }
     cnt.post_s += since(tp);
@@ -399,11 +415,14 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                                  {"loading", {{"final_displacement", P.final_displacement}, {"steps", P.steps}}},
                                  {"precrack", {{"x", P.crack_x}, {"x_line", xc}, {"length", a0}}},
                                  {"fracture", {{"s0", P.s0}, {"break_tolerance", P.break_tolerance}, {"max_events", P.max_events},
-                                               {"seed_radius", P.seed_radius}, {"seed_fraction", P.seed_fraction}, {"scheme2", P.scheme2}}},
+                                               {"seed_radius", P.seed_radius}, {"seed_fraction", P.seed_fraction}, {"scheme2", P.scheme2},
+                                               {"update_iterations", P.update_iterations}}},
                                  {"snapshot_steps", P.snapshot_steps}};
   r.extra["solver"] = {{"name", "UMFPACK (umfpack_dl), IRSTEP 0, explicit residual check"},
                        {"blas", blas_in_use()},
                        {"factorizations", cnt.factorizations},
+                       {"gmres_solves", cnt.gmres_solves},
+                       {"gmres_iterations", cnt.gmres_iterations},
                        {"symbolic_reused", cnt.symbolic_reused},
                        {"min_rcond", cnt.min_rcond},
                        {"worst_residual", cnt.worst_residual},

@@ -29,6 +29,8 @@ struct Params {
   double seed_radius = 0.0;              // PD seed around the pre-crack tip
   double seed_fraction = 0.5;            // seed when the FEM field stretches a tip bond to this * s0
   bool scheme2 = true;                   // post-process with the scheme 2 typing (2 delta)
+  int update_iterations = 8;             // after a change: GMRES preconditioned by the last LU, at most
+                                         // this many iterations, else refactorize (0: always refactorize)
   std::vector<int> snapshot_steps;       // steps whose node fields go to the HDF5 file
 };
 

@@ -4,6 +4,9 @@ include(GoogleTest)
 add_executable(ccmpd_tests
   unit/test_expression.cpp
   unit/test_spec.cpp
+  unit/test_sparse_solver.cpp
+  unit/test_state_based_laws.cpp
+  verification/test_three_point_bending.cpp
   unit/test_bar1d_laws.cpp
   verification/test_bar1d_patch.cpp
   regression/test_bar1d_tables.cpp

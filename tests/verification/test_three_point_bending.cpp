@@ -1,0 +1,108 @@
+// Scene three_point_bending, coarse (dx = 0.2 m): pure-FEM equilibrium, crack growth from the
+// pre-crack, reactions against the nodal sums, switching only near broken bonds.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <iostream>
+
+#include "test_support.hpp"
+#include "three_point_bending.hpp"
+
+using namespace ccmpd;
+
+namespace {
+const Result& coarse_result() {
+  static const Result r = [] {
+    const auto spec = ccmpd::testing::parse_or_fail(ccmpd::testing::load_json("jobs/three_point_bending/coarse.json"));
+    return ccmpd::testing::run_or_fail(spec);
+  }();
+  return r;
+}
+}  // namespace
+
+TEST(ThreePointBending, PureFemStepsAreInBalance) {
+  const Result& r = coarse_result();
+  int fem_steps = 0;
+  for (const auto& h : r.history) {
+    if (h["pd_nodes"].get<int>() != 0) break;
+    ++fem_steps;
+    EXPECT_LT(h["e_r"]["scheme1"].get<double>(), 1e-12) << "step " << h["step"];
+    EXPECT_LT(h["e_r"]["scheme2"].get<double>(), 1e-12);
+  }
+  EXPECT_GT(fem_steps, 5);
+  // Once PD nodes are in, the coupling is out of balance (section 5.1): clearly above rounding.
+  EXPECT_GT(r.history.back()["e_r"]["scheme1"].get<double>(), 1e-6);
+}
+
+TEST(ThreePointBending, CrackGrowsUpwardFromThePrecrack) {
+  const Result& r = coarse_result();
+  ASSERT_TRUE(r.extra["growth_start_step"].is_number());
+  const int start = r.extra["growth_start_step"].get<int>();
+  double y_prev = 0;
+  for (const auto& h : r.history) {
+    const double y = h["crack_tip"][1].get<double>(), x = h["crack_tip"][0].get<double>();
+    EXPECT_GE(y, y_prev);
+    y_prev = y;
+    if (h["step"].get<int>() < start) {
+      EXPECT_EQ(h["broken_bonds"].get<int>(), 0);
+      EXPECT_DOUBLE_EQ(y, 1.0);
+    } else {
+      EXPECT_GT(h["broken_bonds"].get<int>(), 0);
+      EXPECT_LT(std::fabs(x - 10.1), 2 * r.horizon);  // straight up from the pre-crack
+    }
+  }
+  EXPECT_GT(y_prev, 1.0 + 0.1);
+  // Before growth the response is linear: F_C / u_C is the same at every pure-FEM step.
+  const auto& h1 = r.history.front();
+  const auto& h5 = r.history[4];
+  EXPECT_NEAR(h5["F_C"].get<double>() / h5["load"].get<double>(), h1["F_C"].get<double>() / h1["load"].get<double>(),
+              1e-9 * std::fabs(h1["F_C"].get<double>() / h1["load"].get<double>()));
+}
+
+TEST(ThreePointBending, ReactionsBalanceWithinTheOutOfBalance) {
+  const Result& r = coarse_result();
+  const auto& h = r.history.back();
+  const double FA = h["F_A"].get<double>(), FB = h["F_B"].get<double>(), FC = h["F_C"].get<double>();
+  const double er = h["e_r"]["scheme1"].get<double>();
+  EXPECT_LE(std::fabs(FA + FB + FC), er * (std::fabs(FA) + std::fabs(FB) + std::fabs(FC)) * (1 + 1e-12));
+  // Free nodes carry no force (the solve's residual): the nodal sums equal the support sums.
+  EXPECT_NEAR(r.sum_F[1], FA + FB + FC, 1e-9 * r.sum_abs_F[1]);
+  EXPECT_NEAR(r.sum_F[0], h["F_A_x"].get<double>(), 1e-9 * r.sum_abs_F[1]);
+  EXPECT_GT(FA, 0.0);
+  EXPECT_GT(FB, 0.0);
+  EXPECT_LT(FC, 0.0);
+}
+
+TEST(ThreePointBending, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
+  const Result& r = coarse_result();
+  ASSERT_FALSE(r.snapshots.empty());
+  const auto& snap = r.snapshots.back();
+  const auto& before = r.snapshots.front();  // step 10: pure FEM, only the pre-crack cuts bonds
+  ASSERT_LT(before.step, r.extra["growth_start_step"].get<int>());
+  const double delta = r.horizon, dx = r.dx, xc = 10.1, a0 = 1.0, seed = 0.6;
+  const std::size_t n = r.node_kind.size();
+  std::size_t outside_seed = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    if (r.node_kind[p] != 1) continue;
+    const double x = r.coordinates[2 * p], y = r.coordinates[2 * p + 1];
+    if (std::hypot(x - xc, y - a0) <= seed + 1e-9) continue;
+    ++outside_seed;
+    // A PD node whose damage grew since the pre-crack (a broken bond) within one horizon (cells meeting the disk).
+    bool near = false;
+    for (std::size_t q = 0; q < n && !near; ++q) {
+      const double xq = r.coordinates[2 * q], yq = r.coordinates[2 * q + 1];
+      near = snap.damage[q] > before.damage[q] + 1e-12 && r.node_kind[q] == 1 && std::hypot(x - xq, y - yq) <= delta + dx;
+    }
+    EXPECT_TRUE(near) << "PD node at (" << x << ", " << y << ") has no broken bond within delta";
+  }
+  EXPECT_GT(outside_seed, 0u);  // the crack left the seed: switching happened
+  // Report (not assert): scheme 2 against scheme 1 (figure 19).
+  int below = 0, total = 0;
+  for (const auto& h : r.history) {
+    if (h["pd_nodes"].get<int>() == 0) continue;
+    ++total;
+    below += h["e_r"]["scheme2"].get<double>() <= h["e_r"]["scheme1"].get<double>() ? 1 : 0;
+  }
+  std::cout << "[ report ] scheme 2 <= scheme 1 at " << below << " of " << total << " coupled steps; last e_r: scheme1 "
+            << r.history.back()["e_r"]["scheme1"] << ", scheme2 " << r.history.back()["e_r"]["scheme2"] << "\n";
+}
