@@ -103,6 +103,28 @@ std::string run_xdmf(const Result& result, const std::string& h5) {
   return x.str();
 }
 
+Outcome<std::vector<double>> read_hdf5_doubles(const std::string& file, const std::string& dataset, std::vector<std::size_t>* shape) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  Id f{H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
+  if (f.id < 0) return Error{"", "cannot open " + file, ErrorKind::io};
+  Id set{H5Dopen2(f.id, dataset.c_str(), H5P_DEFAULT), H5Dclose};
+  if (set.id < 0) return Error{"", "no dataset " + dataset + " in " + file, ErrorKind::io};
+  Id space{H5Dget_space(set.id), H5Sclose};
+  hsize_t dims[4] = {0, 0, 0, 0};
+  const int rank = H5Sget_simple_extent_dims(space.id, dims, nullptr);
+  if (rank < 0 || rank > 4) return Error{"", "bad dataset shape " + dataset, ErrorKind::io};
+  std::size_t count = 1;
+  if (shape != nullptr) shape->clear();
+  for (int k = 0; k < rank; ++k) {
+    count *= static_cast<std::size_t>(dims[k]);
+    if (shape != nullptr) shape->push_back(static_cast<std::size_t>(dims[k]));
+  }
+  std::vector<double> out(count);
+  if (count > 0 && H5Dread(set.id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+    return Error{"", "cannot read " + dataset, ErrorKind::io};
+  return out;
+}
+
 Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const Spec& spec) {
   const std::string final_h5 = dir + "/run.h5", tmp_h5 = final_h5 + ".tmp." + std::to_string(::getpid());
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);

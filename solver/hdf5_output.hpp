@@ -19,6 +19,9 @@ namespace ccmpd {
 /// Writes dir/run.h5 and dir/run.xdmf (each through a temporary file and a rename).
 Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const Spec& spec);
 
+/// Reads a double dataset back (e.g. "/history/e_r_scheme1"), flattened row-major, with its shape.
+Outcome<std::vector<double>> read_hdf5_doubles(const std::string& file, const std::string& dataset, std::vector<std::size_t>* shape = nullptr);
+
 /// The XDMF document for the snapshots of `result`, pointing into `h5_name`.
 std::string run_xdmf(const Result& result, const std::string& h5_name);
 

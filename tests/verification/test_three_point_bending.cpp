@@ -5,6 +5,12 @@
 #include <cmath>
 #include <iostream>
 
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "hdf5_output.hpp"
 #include "test_support.hpp"
 #include "three_point_bending.hpp"
 
@@ -105,4 +111,34 @@ TEST(ThreePointBending, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
   }
   std::cout << "[ report ] scheme 2 <= scheme 1 at " << below << " of " << total << " coupled steps; last e_r: scheme1 "
             << r.history.back()["e_r"]["scheme1"] << ", scheme2 " << r.history.back()["e_r"]["scheme2"] << "\n";
+}
+
+TEST(ThreePointBending, RunFileHoldsHistoryAndFields) {
+  const Result& r = coarse_result();
+  const auto spec = ccmpd::testing::parse_or_fail(ccmpd::testing::load_json("jobs/three_point_bending/coarse.json"));
+  const std::string dir = std::filesystem::temp_directory_path() / ("ccmpd_tpb_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  ASSERT_TRUE(write_run_hdf5(dir, r, spec));
+  std::vector<std::size_t> shape;
+  auto er = read_hdf5_doubles(dir + "/run.h5", "/history/e_r_scheme1", &shape);
+  ASSERT_TRUE(er);
+  ASSERT_EQ(er->size(), r.history.size());
+  EXPECT_EQ((*er)[20], r.history[20]["e_r"]["scheme1"].get<double>());
+  auto tip = read_hdf5_doubles(dir + "/run.h5", "/history/crack_tip", &shape);
+  ASSERT_TRUE(tip);
+  EXPECT_EQ(shape, (std::vector<std::size_t>{r.history.size(), 2}));
+  const auto& snap = r.snapshots.back();
+  char name[64];
+  std::snprintf(name, sizeof name, "/steps/%06d/damage", snap.step);
+  auto dmg = read_hdf5_doubles(dir + "/run.h5", name);
+  ASSERT_TRUE(dmg);
+  ASSERT_EQ(dmg->size(), snap.damage.size());
+  EXPECT_EQ(*dmg, snap.damage);
+  std::snprintf(name, sizeof name, "/steps/%06d/displacement", snap.step);
+  auto u = read_hdf5_doubles(dir + "/run.h5", name, &shape);
+  ASSERT_TRUE(u);
+  EXPECT_EQ(shape, (std::vector<std::size_t>{snap.damage.size(), 3}));
+  EXPECT_EQ((*u)[3 * 7 + 1], snap.displacement[2 * 7 + 1]);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/run.xdmf"));
+  std::filesystem::remove_all(dir);
 }
