@@ -25,3 +25,4 @@ target_include_directories(ccmpd_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
 target_link_libraries(ccmpd_server
   PUBLIC ccmpd_solver CLI11::CLI11
   PRIVATE SQLite::SQLite3 ${HDF5_C_LIBRARIES} PkgConfig::HTTPLIB OpenSSL::Crypto Threads::Threads)
+include(${CMAKE_CURRENT_SOURCE_DIR}/web.cmake)

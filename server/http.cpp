@@ -10,6 +10,7 @@
 #include "server_generated.hpp"
 #include "service.hpp"
 #include "spec.hpp"
+#include "web.hpp"
 
 namespace ccmpd::server {
 
@@ -343,6 +344,9 @@ struct HttpService::Impl {
       const int n = store.cancel_study(study->id);
       send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"counts", store.study_counts(study->id)}});
     });
+
+    // The dashboard (issue 6): web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
+    register_web_routes(server, store);
   }
 
   void install() {

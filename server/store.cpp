@@ -343,6 +343,22 @@ std::optional<StudyRow> Store::study(std::int64_t id) {
   return r;
 }
 
+std::vector<StudyRow> Store::studies() {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "SELECT id, hash, doc, mode, created_at FROM studies ORDER BY id DESC");
+  std::vector<StudyRow> out;
+  while (s.step()) {
+    StudyRow r;
+    r.id = s.i64(0);
+    r.hash = s.text(1);
+    r.doc = s.js(2);
+    r.mode = s.text(3);
+    r.created_at = s.f64(4);
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
 std::vector<StudyPointRow> Store::study_points(std::int64_t study_id) {
   std::lock_guard lock(mutex_);
   const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + kResultColumns +

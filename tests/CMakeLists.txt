@@ -45,3 +45,10 @@ add_test(NAME service_kill9_recovery COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/se
 add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/readme_recipes.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
+
+# Dashboard (issue 6): its endpoints and the embedded files (C++), then web-static/ in headless
+# chromium driven by playwright-core (tests/web/run.sh; 77 = skipped without chromium or node).
+target_sources(ccmpd_service_tests PRIVATE service/test_web.cpp)
+add_test(NAME web_dashboard COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR}
+  ${CMAKE_CURRENT_BINARY_DIR}/web-screenshots)
+set_tests_properties(web_dashboard PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)

@@ -1,0 +1,16 @@
+#pragma once
+// The dashboard (issue 6): the static files of web-static/ at `/`, and the few endpoints it needs
+// beyond the study service's: GET /v1/studies (list with counts and progress), GET /v1/examples
+// (the specs and studies of jobs/), GET /v1/jobs/{id}/nodes (node coordinates and reactions from
+// the job's HDF5 file).
+namespace httplib {
+class Server;
+}
+
+namespace ccmpd::server {
+
+class Store;
+
+void register_web_routes(httplib::Server& server, Store& store);
+
+}  // namespace ccmpd::server

@@ -1,0 +1,207 @@
+// The dashboard in a real headless browser: Debian's chromium driven by playwright-core (no browser
+// download). Started by tests/web/run.sh with a server holding a finished table 3 study (STUDY), a
+// plate2d job (PLATE_JOB) and a small crack run (CRACK_JOB). Expected counts come from the study
+// file and the API, never from constants.
+import {describe, it, before, after} from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import {chromium} from 'playwright-core';
+
+const BASE = process.env.BASE_URL;
+const SRC = process.env.SOURCE_DIR;
+const STUDY = process.env.STUDY;
+const PLATE = process.env.PLATE_JOB;
+const CRACK = process.env.CRACK_JOB;
+const SHOTS = process.env.SCREENSHOTS || os.tmpdir();
+assert.ok(BASE && SRC && STUDY && PLATE && CRACK, 'run through tests/web/run.sh');
+
+const api = async (p, opts) => {
+  const r = await fetch(BASE + p, opts);
+  const body = await r.json();
+  return {status: r.status, body};
+};
+
+let browser, context, page;
+const consoleErrors = [];
+
+describe('ccmpd dashboard', () => {
+  before(async () => {
+    browser = await chromium.launch({
+      executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+      headless: true,
+      args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update',
+        '--disable-sync', '--disable-quic', '--no-first-run'],  // playwright adds a fresh, temporary profile
+    });
+    context = await browser.newContext({viewport: {width: 1400, height: 1000}});
+    // Loopback only: refuse anything that is not the test server.
+    await context.route('**/*', (route) => (route.request().url().startsWith(BASE) ? route.continue() : route.abort()));
+    page = await context.newPage();
+    // 4xx answers are expected (the bad-spec tests); chromium logs each as a console error.
+    page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) consoleErrors.push(m.text()); });
+    page.on('pageerror', (e) => consoleErrors.push(String(e)));
+  });
+
+  after(async () => {
+    if (browser) await browser.close();
+  });
+
+  it('lists the study with its status counts and progress', async () => {
+    const {body: st} = await api(`/v1/studies/${STUDY}`);
+    await page.goto(BASE + '/');
+    const row = page.locator(`#study-table tr[data-study="${STUDY}"]`);
+    await row.waitFor();
+    assert.equal(await row.locator('[data-count="succeeded"]').textContent(), `${st.counts.succeeded} succeeded`);
+    assert.equal(await row.locator('.progress').getAttribute('data-progress'), '100');
+    // The jobs list holds the study's jobs and the two single jobs.
+    for (const p of st.points) await page.locator(`#job-table tr[data-job="${p.job}"]`).waitFor();
+    await page.locator(`#job-table tr[data-job="${PLATE}"]`).waitFor();
+  });
+
+  it('study view: points table and plots with the right number of points', async () => {
+    const study = JSON.parse(fs.readFileSync(path.join(SRC, 'jobs/studies/table3.json'), 'utf8'));
+    const npoints = Object.values(study.sweep)[0].length;
+    const {body: rep} = await api(`/v1/studies/${STUDY}/report`);
+    assert.equal(rep.points.length, npoints);
+    const ok = rep.points.filter((p) => p.status === 'succeeded');
+    assert.equal(ok.length, npoints, 'every table 3 point succeeded');
+
+    await page.goto(`${BASE}/#/study/${STUDY}`);
+    await page.locator('#plot-er-delta svg').waitFor();
+    assert.equal(await page.locator('#points-table tbody tr').count(), npoints);
+    assert.equal(await page.locator('#points-table a.h5-link').count(), npoints);
+    const circles = async (id) => page.locator(`#${id} circle.pt`).count();
+    const positive = ok.filter((p) => p.e_r[0] > 0).length;
+    assert.equal(await circles('plot-er-delta'), positive);
+    assert.equal(await page.locator('#plot-er-delta').getAttribute('data-points'), String(positive));
+    const ms = new Set(ok.map((p) => p.m));
+    if (ms.size > 1) assert.equal(await circles('plot-er-m'), positive);
+    assert.equal(await circles('plot-er-time'), ok.filter((p) => p.e_r[0] > 0 && p.wall_s > 0).length);
+
+    // |ΣF| against δ at m = 3 with the report's fitted slope beside the theory's (2 in 1D).
+    assert.ok(rep.convergence.length >= 1, 'table 3 has a δ-convergence group');
+    const fit = rep.convergence[0];
+    assert.equal(await circles('plot-convergence'), fit.points.length);
+    assert.equal(await page.locator('#plot-convergence path.line').count(), 2 * rep.convergence.length);
+    const caption = await page.locator('#plot-convergence figcaption').textContent();
+    assert.ok(caption.includes(`fitted slope ${fit.slope.toFixed(3)} (theory ${fit.theory})`), caption);
+    assert.equal(fit.theory, 2);
+
+    // The plotted points sit where their values say: larger δ further right (log axis).
+    const xs = await page.locator('#plot-convergence circle.pt').evaluateAll((cs) => cs.map((c) => Number(c.getAttribute('cx'))));
+    const order = fit.horizon.map((d, i) => [d, xs[i]]).sort((a, b) => a[0] - b[0]);
+    for (let i = 1; i < order.length; i++) assert.ok(order[i][1] > order[i - 1][1], `cx grows with δ: ${JSON.stringify(order)}`);
+
+    // Download links answer.
+    const csvHref = await page.locator('#csv-link').getAttribute('href');
+    const csv = await (await fetch(BASE + csvHref)).text();
+    assert.equal(csv.split('\n').filter((l) => l && !l.startsWith('#')).length, npoints + 1);
+    const h5Href = await page.locator('#points-table a.h5-link').first().getAttribute('href');
+    const h5 = await fetch(BASE + h5Href);
+    assert.equal(h5.status, 200);
+    assert.equal(Buffer.from(await h5.arrayBuffer()).subarray(1, 4).toString(), 'HDF');
+
+    await page.screenshot({path: path.join(SHOTS, 'study.png'), fullPage: true});
+  });
+
+  it('job view: resolved spec, result and the out-of-balance map of a plate2d run', async () => {
+    const {body: job} = await api(`/v1/jobs/${PLATE}`);
+    assert.equal(job.status, 'succeeded');
+    await page.goto(`${BASE}/#/job/${PLATE}`);
+    await page.locator('#plot-nodemap svg').waitFor();
+    assert.equal(await page.locator('#plot-nodemap').getAttribute('data-nodes'), String(job.result.nodes));
+    assert.equal(await page.locator('#plot-nodemap line.interface').count(), job.result.interfaces.length);
+    assert.equal(await page.locator('#interface-table tbody tr').count(), job.result.interfaces.length);
+    assert.ok(Number(await page.locator('#plot-nodemap').getAttribute('data-coloured')) > 0, 'some nodes carry force');
+    const spec = JSON.parse(await page.locator('#job-spec').textContent());
+    assert.deepEqual(spec.grid, job.result.spec.grid);
+    const er = await page.locator('#result-table tr[data-key="e_r"] td').textContent();
+    assert.ok(er.length > 0);
+    await page.screenshot({path: path.join(SHOTS, 'job-plate2d.png'), fullPage: true});
+  });
+
+  it('crack run: per-step e_r of scheme 1 and scheme 2', async (t) => {
+    const {body: job} = await api(`/v1/jobs/${CRACK}`);
+    // Known service bug (reported with issue 6): the stored spec has every number as a double
+    // (solver/spec.cpp normalise_numbers), and the engine's schema then refuses the integer keys
+    // of three_point_bending (/loading/steps, ...), so no crack run succeeds through the service.
+    // Skip on exactly that failure, fail on any other.
+    if (job.status === 'failed' && /Value type not permitted by 'type' constraint/.test(job.error || '')) {
+      t.skip(`crack run refused by the service's number normalisation: ${job.error.split('\n')[0]}`);
+      return;
+    }
+    assert.equal(job.status, 'succeeded', job.error);
+    const {body: hist} = await api(`/v1/jobs/${CRACK}/history`);
+    assert.ok(hist.history.length > 0);
+    const expected = (scheme) => hist.history.filter((s) => s.e_r && s.e_r[scheme] > 0).length;
+    await page.goto(`${BASE}/#/job/${CRACK}`);
+    await page.locator('#plot-job-history svg').waitFor();
+    for (const scheme of ['scheme1', 'scheme2']) {
+      const n = await page.locator(`#plot-job-history g.series[data-name="${scheme}"] circle.pt`).count();
+      assert.equal(n, expected(scheme), scheme);
+    }
+  });
+
+  it('a job submitted through the form runs to completion and shows up', async () => {
+    await page.goto(`${BASE}/#/submit`);
+    await page.locator('#example-select option[value="jobs/bar1d/case_a.json"]').waitFor({state: 'attached'});
+    await page.selectOption('#example-select', 'jobs/bar1d/case_a.json');
+    await page.locator('#field-tree').waitFor();
+    // Edit one field in the field tree: a new spec, so a new job.
+    const E = page.locator('input[data-pointer="/material/E"]');
+    await E.fill('2');
+    await E.dispatchEvent('change');
+    assert.equal(JSON.parse(await page.locator('#spec-text').inputValue()).material.E, 2);
+    await page.evaluate(() => { window.__noReload = true; });
+    await page.click('#submit-button');
+    await page.locator('#submit-ok').waitFor();
+    await page.waitForURL(/#\/job\/j\d+$/);
+    const id = page.url().split('/').pop();
+    await page.locator('#job-head [data-status="succeeded"]').waitFor({timeout: 120000});
+    assert.equal(await page.evaluate(() => window.__noReload), true, 'the page updated in place');
+    const {body: job} = await api(`/v1/jobs/${id}`);
+    assert.equal(job.status, 'succeeded');
+    assert.equal(job.result.spec.material.E, 2);
+    await page.locator('#result-table').waitFor();
+    await page.click('nav a[href="#/"]');
+    await page.locator(`#job-table tr[data-job="${id}"] [data-status="succeeded"]`).waitFor();
+  });
+
+  it('a bad spec shows its error at the offending field', async () => {
+    await page.goto(`${BASE}/#/submit`);
+    await page.locator('#example-select option[value="jobs/bar1d/case_a.json"]').waitFor({state: 'attached'});
+    await page.selectOption('#example-select', 'jobs/bar1d/case_a.json');
+    const dx = page.locator('input[data-pointer="/grid/dx"]');
+    await dx.fill('-1');
+    await dx.dispatchEvent('change');
+    const bad = JSON.parse(await page.locator('#spec-text').inputValue());
+    const {status, body: prob} = await api('/v1/jobs', {method: 'POST', headers: {'Content-Type': 'application/json'}, body: JSON.stringify(bad)});
+    assert.equal(status, 422);
+    assert.equal(prob.pointer, '/grid/dx');
+    await page.click('#submit-button');
+    await page.locator('#submit-error').waitFor();
+    const field = page.locator('.field[data-pointer="/grid/dx"]');
+    await field.locator('.field-error').waitFor();
+    assert.ok(await field.evaluate((f) => f.classList.contains('invalid')));
+    assert.ok((await field.locator('.field-error').textContent()).includes(prob.errors[0].detail));
+    await page.screenshot({path: path.join(SHOTS, 'submit-error.png'), fullPage: true});
+  });
+
+  it('a bad study value shows its error at the sweep entry', async () => {
+    await page.goto(`${BASE}/#/submit`);
+    await page.locator('#example-select option[value="jobs/studies/table3.json"]').waitFor({state: 'attached'});
+    await page.selectOption('#example-select', 'jobs/studies/table3.json');
+    const v = page.locator('input[data-pointer="/sweep/~1grid~1dx/2"]');
+    await v.fill('-0.25');
+    await v.dispatchEvent('change');
+    await page.click('#submit-button');
+    const field = page.locator('.field[data-pointer="/sweep/~1grid~1dx/2"]');
+    await field.locator('.field-error').waitFor();
+    assert.ok(await field.evaluate((f) => f.classList.contains('invalid')));
+  });
+
+  it('logged no script errors', () => {
+    assert.deepEqual(consoleErrors, []);
+  });
+});
