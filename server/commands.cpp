@@ -59,6 +59,9 @@ struct CommonOptions {
     c.limits.wall_s = job_timeout_s;
     c.limits.cpu_s = job_timeout_s * threads_per_job + 5.0;
     c.limits.memory_bytes = static_cast<std::size_t>(job_memory_mb * 1024.0 * 1024.0);
+#if defined(__SANITIZE_ADDRESS__)
+    c.limits.memory_bytes = 0;  // ASan reserves terabytes of address space: RLIMIT_AS would stop every child
+#endif
     c.threads_per_job = threads_per_job;
     return c;
   }
@@ -98,6 +101,7 @@ struct Instance {
     auto s = Store::open(dir->db_path(), clock);
     if (!s) return s.errors();
     store = std::move(*s);
+    dir->remove_orphan_results(store->result_paths());
     owner = owner_prefix();
     // The lock proves no other process works on DIR: leases of earlier owners are over.
     const int expired = store->expire_foreign_leases(owner);

@@ -4,6 +4,7 @@
 #include <openssl/crypto.h>
 
 #include <fstream>
+#include <regex>
 #include <sstream>
 
 #include "report.hpp"
@@ -113,6 +114,19 @@ struct HttpService::Impl {
       send_problem(res, req, 401, "Unauthorized", "this endpoint needs an Authorization: Bearer token");
       return httplib::Server::HandlerResponse::Handled;
     }
+    // The cancel endpoints take no body; `curl -X POST URL` sends no Content-Length, which
+    // cpp-httplib would refuse (400) when it tries to read a body, so they are answered here.
+    if (req.method == "POST" && !req.has_header("Content-Length")) {
+      static const std::regex job_cancel(R"(/v1/jobs/([^/]+)/cancel)"), study_cancel(R"(/v1/studies/([^/]+)/cancel)");
+      std::smatch m;
+      try {
+        if (std::regex_match(req.path, m, job_cancel)) { cancel_job(req, res, m[1]); return httplib::Server::HandlerResponse::Handled; }
+        if (std::regex_match(req.path, m, study_cancel)) { cancel_study(req, res, m[1]); return httplib::Server::HandlerResponse::Handled; }
+      } catch (const std::exception& e) {
+        send_problem(res, req, 503, "Store Unavailable", e.what());
+        return httplib::Server::HandlerResponse::Handled;
+      }
+    }
     return httplib::Server::HandlerResponse::Unhandled;
   }
 
@@ -178,6 +192,25 @@ struct HttpService::Impl {
     if (id > 0) study = store.study(id);
     if (!study) send_problem(res, req, 404, "Not Found", "no study " + std::string(req.matches[1]));
     return study;
+  }
+
+  void cancel_job(const httplib::Request& req, httplib::Response& res, const std::string& ref) {
+    const auto id = parse_ref(ref, 'j');
+    const auto outcome = id > 0 ? store.cancel_job(id) : CancelResult::not_found;
+    if (outcome == CancelResult::not_found) return send_problem(res, req, 404, "Not Found", "no job " + ref);
+    auto job = store.job(id);
+    if (outcome == CancelResult::already_final)
+      return send_problem(res, req, 409, "Conflict", "job " + job_ref(id) + " is already " + job->status);
+    send_json(res, 200, {{"id", job_ref(id)}, {"status", job->status}});
+  }
+
+  void cancel_study(const httplib::Request& req, httplib::Response& res, const std::string& ref) {
+    const auto id = parse_ref(ref, 's');
+    std::optional<StudyRow> study;
+    if (id > 0) study = store.study(id);
+    if (!study) return send_problem(res, req, 404, "Not Found", "no study " + ref);
+    const int n = store.cancel_study(study->id);
+    send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"counts", store.study_counts(study->id)}});
   }
 
   void routes() {
@@ -272,16 +305,7 @@ struct HttpService::Impl {
       res.set_content(buf.str(), "application/x-hdf5");
     });
 
-    server.Post(R"(/v1/jobs/([^/]+)/cancel)", [this](const Request& req, Response& res) {
-      const auto id = parse_ref(req.matches[1], 'j');
-      const auto outcome = id > 0 ? store.cancel_job(id) : CancelResult::not_found;
-      if (outcome == CancelResult::not_found)
-        return send_problem(res, req, 404, "Not Found", "no job " + std::string(req.matches[1]));
-      auto job = store.job(id);
-      if (outcome == CancelResult::already_final)
-        return send_problem(res, req, 409, "Conflict", "job " + job_ref(id) + " is already " + job->status);
-      send_json(res, 200, {{"id", job_ref(id)}, {"status", job->status}});
-    });
+    server.Post(R"(/v1/jobs/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_job(req, res, req.matches[1]); });
 
     server.Post("/v1/studies", [this](const Request& req, Response& res) {
       json body;
@@ -338,12 +362,7 @@ struct HttpService::Impl {
       }
     });
 
-    server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) {
-      auto study = find_study(req, res);
-      if (!study) return;
-      const int n = store.cancel_study(study->id);
-      send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"counts", store.study_counts(study->id)}});
-    });
+    server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_study(req, res, req.matches[1]); });
 
     // The dashboard (issue 6): web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
     register_web_routes(server, store);
@@ -356,9 +375,12 @@ struct HttpService::Impl {
     server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });
     server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
       if (!res.body.empty()) return;
-      const std::string title = res.status == 404 ? "Not Found" : res.status == 413 ? "Payload Too Large" : "Error";
-      res.set_content(problem(res.status, title, "no such resource or method: " + req.method + " " + req.path, {}, req.path).dump(2) + "\n",
-                      kProblemType);
+      const std::string title = res.status == 400 ? "Bad Request" : res.status == 404 ? "Not Found"
+                                : res.status == 405 ? "Method Not Allowed" : res.status == 413 ? "Payload Too Large"
+                                : res.status == 414 ? "URI Too Long" : "Error";
+      const std::string detail = res.status == 404 ? "no such resource: " + req.method + " " + req.path
+                                                   : "the request could not be processed: " + req.method + " " + req.path;
+      res.set_content(problem(res.status, title, detail, {}, req.path).dump(2) + "\n", kProblemType);
     });
     server.set_exception_handler([](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
       std::string what = "unknown error";

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <set>
 
 #include "sweep.hpp"
 
@@ -33,7 +34,7 @@ Outcome<std::unique_ptr<DataDir>> DataDir::open(const std::string& path) {
     ssize_t ignored = ::write(fd, pid.data(), pid.size());
     (void)ignored;
   }
-  return std::unique_ptr<DataDir>(new DataDir(path, fd));
+  return std::unique_ptr<DataDir>(new DataDir(std::filesystem::absolute(path).lexically_normal().string(), fd));
 }
 
 DataDir::~DataDir() {
@@ -48,6 +49,19 @@ void DataDir::clean_scratch() const {
     const auto name = entry.path().filename().string();
     if (name.size() > 4 && name.compare(name.size() - 4, 4, ".tmp") == 0) fs::remove(entry.path(), ec);
   }
+}
+
+int DataDir::remove_orphan_results(const std::vector<std::string>& stored) const {
+  namespace fs = std::filesystem;
+  std::set<std::string> keep;
+  std::error_code ec;
+  for (const auto& p : stored) keep.insert(fs::weakly_canonical(p, ec).string());
+  int n = 0;
+  for (const auto& entry : fs::directory_iterator(results_dir(), ec)) {
+    if (entry.path().extension() != ".h5") continue;
+    if (keep.count(fs::weakly_canonical(entry.path(), ec).string()) == 0) n += fs::remove(entry.path(), ec) ? 1 : 0;
+  }
+  return n;
 }
 
 Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force) {

@@ -22,6 +22,8 @@ class DataDir {
   std::string work_dir() const { return path_ + "/work"; }
   /// Removes scratch left by a killed process (work dirs, *.h5.tmp). Safe: the lock is held.
   void clean_scratch() const;
+  /// Removes result files no stored result names (an attempt killed between rename and commit).
+  int remove_orphan_results(const std::vector<std::string>& stored) const;
 
  private:
   DataDir(std::string path, int lock_fd) : path_(std::move(path)), lock_fd_(lock_fd) {}

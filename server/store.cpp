@@ -414,6 +414,14 @@ int Store::result_count() {
   return static_cast<int>(s.i64(0));
 }
 
+std::vector<std::string> Store::result_paths() {
+  std::lock_guard lock(mutex_);
+  Stmt s(db_, "SELECT h5_path FROM results");
+  std::vector<std::string> out;
+  while (s.step()) out.push_back(s.text(0));
+  return out;
+}
+
 std::optional<Claim> Store::claim(const std::string& owner, double lease_s) {
   std::lock_guard lock(mutex_);
   Tx tx(db_);

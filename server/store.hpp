@@ -154,6 +154,8 @@ class Store {
   std::optional<ResultRow> result(std::int64_t job_id);
   json history(std::int64_t job_id);
   int result_count();
+  /// The HDF5 paths of every stored result.
+  std::vector<std::string> result_paths();
 
   /// Takes the oldest queued job (BEGIN IMMEDIATE): status running, attempts + 1, a lease of
   /// lease_s seconds for owner, an attempts row.

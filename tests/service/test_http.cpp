@@ -379,3 +379,14 @@ TEST(Http, CancelKillsARunningJobAndFreesTheWorker) {
   EXPECT_EQ(body_of(c.Get(location.c_str()))["status"], "cancelled");
   EXPECT_EQ(s.store().result_count(), 1);
 }
+
+TEST(Http, CancelWithoutABody) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  ASSERT_EQ(c.Post("/v1/jobs", case_text("case_a"), "application/json")->status, 202);
+  // What `curl -X POST URL` sends: no Content-Length at all.
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs/j1/cancel HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 200 OK");
+  EXPECT_EQ(body_of(c.Get("/v1/jobs/j1"))["status"], "cancelled");
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/studies/s1/cancel HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 404 Not Found");
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n\r\n").substr(9, 3), "400");  // a spec is needed
+}
