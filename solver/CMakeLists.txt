@@ -25,7 +25,7 @@ if(OpenMP_CXX_FOUND)
 endif()
 
 # Issue 7: Hex8 FEM + 3D state-based PD, graded hex meshes, the brokenshire scene.
-target_sources(ccmpd_solver PRIVATE mesh3d.cpp state_based_3d.cpp)
+target_sources(ccmpd_solver PRIVATE mesh3d.cpp state_based_3d.cpp brokenshire.cpp)
 
 # Issue 4: UMFPACK (64-bit, SuiteSparse 5.12; BLAS through the libblas.so.3 alternative =
 # OpenBLAS here, checked at run time by blas_in_use()) and the HDF5 C API for run files.

@@ -1,6 +1,7 @@
 #include "scenes.hpp"
 
 #include "bar1d.hpp"
+#include "brokenshire.hpp"
 #include "plate2d.hpp"
 #include "three_point_bending.hpp"
 
@@ -11,6 +12,7 @@ const std::vector<Scene>& all_scenes() {
       {"bar1d", 1, &bar1d::check, &bar1d::run},
       {"plate2d", 2, &plate2d::check, &plate2d::run, &plate2d::memory_bytes},
       {"three_point_bending", 2, &three_point_bending::check, &three_point_bending::run},
+      {"brokenshire", 3, &brokenshire::check, &brokenshire::run},
   };
   return table;
 }

@@ -1,0 +1,142 @@
+// The brokenshire scene at CI size (jobs/brokenshire/coarse.json: dx = 10 mm, m = 3): the same
+// assertions as the 2D crack test (issue 4) in 3D: e_r (91) at rounding while the model is pure
+// FEM, the crack grows from the notch, the reactions balance to within e_r, and switching adds PD
+// nodes only near broken bonds. Whether scheme 2 stays below scheme 1 (paper fig. 23) is printed,
+// not asserted.
+#include <cmath>
+#include <cstdio>
+
+#include "brokenshire.hpp"
+#include "test_support.hpp"
+
+using namespace ccmpd;
+using ccmpd::testing::load_json;
+using ccmpd::testing::parse_or_fail;
+using ccmpd::testing::run_or_fail;
+
+namespace {
+
+const Result& coarse() {
+  static const Result r = run_or_fail(parse_or_fail(load_json("jobs/brokenshire/coarse.json")));
+  return r;
+}
+
+const Spec& coarse_spec() {
+  static const Spec s = parse_or_fail(load_json("jobs/brokenshire/coarse.json"));
+  return s;
+}
+
+}  // namespace
+
+TEST(Brokenshire, PureFemStepsBalanceToRounding) {
+  const Result& r = coarse();
+  ASSERT_FALSE(r.history.empty());
+  int pure = 0;
+  for (const auto& h : r.history) {
+    if (h["pd_nodes"].get<double>() > 0) break;
+    ++pure;
+    // Rounding floor, not 1e-12 as in 2D: the corner reactions balance only up to the column sums
+    // of the assembled K (each ~1e-16 |K|) times u, over 15k dofs: ~eps sqrt(N) |K| |u| / |F_A|
+    // ~ 1e-12 here (measured 1.9e-12); the coupled steps are at 1e-3 ... 1e-2.
+    EXPECT_LT(h["e_r"]["scheme1"].get<double>(), 1e-11) << "step " << h["step"];
+    EXPECT_LT(h["e_r"]["scheme2"].get<double>(), 1e-11) << "step " << h["step"];
+    EXPECT_LT(h["F_A"].get<double>(), 0.0);  // A is pushed down
+  }
+  EXPECT_GE(pure, 3) << "the model should stay pure FEM over the first steps";
+  EXPECT_LT(pure, static_cast<int>(r.history.size())) << "the PD region was never seeded";
+}
+
+TEST(Brokenshire, CrackGrowsFromTheNotch) {
+  const Result& r = coarse();
+  const auto P = brokenshire::params_from_spec(coarse_spec());
+  ASSERT_GT(r.extra["broken_bonds"].get<double>(), 0.0) << "no bond broke";
+  // The first broken bond lies at the notch tip (within one horizon of its line).
+  EXPECT_LE(r.extra["first_break_tip_distance"].get<double>(), P.delta);
+  double prev_broken = 0, prev_front = 0;
+  for (const auto& h : r.history) {
+    const double b = h["broken_bonds"].get<double>(), f = h["crack_front"].get<double>();
+    EXPECT_GE(b, prev_broken);
+    EXPECT_GE(f, prev_front);
+    prev_broken = b;
+    prev_front = f;
+  }
+  // The crack grows: more bonds break after the first event (crack_front, the largest distance of
+  // a broken bond from the notch tip line, is reported; at dx = 10 mm the crack stays within a cell
+  // of the tip line over the CI steps).
+  double first_step_broken = 0;
+  for (const auto& h : r.history)
+    if (h["broken_bonds"].get<double>() > 0) {
+      first_step_broken = h["broken_bonds"];
+      break;
+    }
+  EXPECT_GT(prev_broken, first_step_broken);
+  EXPECT_LE(prev_front, P.seed_radius + P.delta);  // all damage in the PD zone around the notch
+  std::printf("brokenshire coarse: %g broken bonds, crack front %.4f m from the notch tip, growth from step %d\n", prev_broken,
+              prev_front, r.extra["growth_start_step"].get<int>());
+}
+
+TEST(Brokenshire, ReactionsBalanceWithinErAndCouplingErrorIsSmall) {
+  const Result& r = coarse();
+  int s2_below = 0, coupled = 0;
+  for (const auto& h : r.history) {
+    const double FA = h["F_A"], FB = h["F_B"], FC = h["F_C"], FD = h["F_D"];
+    const double abs_sum = std::fabs(FA) + std::fabs(FB) + std::fabs(FC) + std::fabs(FD);
+    const double e1 = h["e_r"]["scheme1"], e2 = h["e_r"]["scheme2"];
+    EXPECT_NEAR(std::fabs(FA + FB + FC + FD), e1 * abs_sum, 1e-12 * abs_sum);
+    // Torsion by corner forces: B and D push up, C holds down, each about |F_A|.
+    EXPECT_GT(FB, 0.0);
+    EXPECT_GT(FD, 0.0);
+    EXPECT_LT(FC, 0.0);
+    EXPECT_NEAR(FB / -FA, 1.0, 0.2);
+    if (h["pd_nodes"].get<double>() > 0) {
+      ++coupled;
+      EXPECT_GT(e1, 1e-12);  // the coupling's out-of-balance is real ...
+      EXPECT_LT(e1, 0.05);   // ... and small
+      EXPECT_LT(e2, 0.05);
+      s2_below += e2 <= e1 ? 1 : 0;
+    }
+  }
+  // The node reactions of the last step: free rows carry only the solver residual.
+  const double corners = r.history.back()["F_A"].get<double>() + r.history.back()["F_B"].get<double>() +
+                         r.history.back()["F_C"].get<double>() + r.history.back()["F_D"].get<double>();
+  EXPECT_NEAR(r.sum_F[2], corners, 1e-9 * r.sum_abs_F[2]);
+  std::printf("brokenshire coarse: scheme 2 <= scheme 1 in %d of %d coupled steps (paper fig. 23: generally below)\n", s2_below,
+              coupled);
+}
+
+TEST(Brokenshire, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
+  const Result& r = coarse();
+  const auto P = brokenshire::params_from_spec(coarse_spec());
+  ASSERT_FALSE(r.snapshots.empty());
+  const auto& snap = r.snapshots.back();
+  const std::size_t n = snap.node_kind.size();
+  ASSERT_EQ(n, r.nodes);
+  std::vector<std::size_t> damaged;
+  for (std::size_t p = 0; p < n; ++p)
+    if (snap.damage[p] > 0) damaged.push_back(p);
+  ASSERT_FALSE(damaged.empty());
+  auto x = [&](std::size_t p) { return std::array<double, 3>{r.coordinates[3 * p], r.coordinates[3 * p + 1], r.coordinates[3 * p + 2]}; };
+  std::size_t switched = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    if (snap.node_kind[p] != 1) continue;
+    if (brokenshire::distance_to_notch_tip(P, x(p)) <= P.seed_radius + 1e-9) continue;  // seeded
+    ++switched;
+    double best = 1e300;
+    for (std::size_t q : damaged) {
+      const auto a = x(p), b = x(q);
+      best = std::min(best, std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2])));
+    }
+    EXPECT_LE(best, P.delta * (1 + 1e-9)) << "PD node " << p << " is " << best << " m from the nearest broken bond";
+  }
+  EXPECT_GT(switched, 0u) << "no node was switched";
+  // Every step's PD count grows only when bonds break (or at the seeding step).
+  double prev_pd = 0, prev_b = 0;
+  for (const auto& h : r.history) {
+    const double pd = h["pd_nodes"], b = h["broken_bonds"];
+    if (pd > prev_pd && prev_pd > 0) {
+      EXPECT_GT(b, prev_b) << "step " << h["step"];
+    }
+    prev_pd = pd;
+    prev_b = b;
+  }
+}
