@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "commands.hpp"
+#include "nightly_commands.hpp"
 #include "output.hpp"
 #include "run.hpp"
 #include "spec.hpp"
@@ -105,6 +106,7 @@ int main(int argc, char** argv) {
   validate_cmd->add_option("spec", validate_path, "spec file (JSON)")->required();
 
   auto service_commands = ccmpd::server::register_service_commands(app);  // serve, study (server/)
+  auto nightly_commands = ccmpd::server::register_nightly_commands(app);  // baseline, compare, nightly, slurm-task
 
   try {
     app.parse(argc, argv);
@@ -112,6 +114,7 @@ int main(int argc, char** argv) {
     return app.exit(e);
   }
   if (service_commands->selected()) return service_commands->run();
+  if (nightly_commands->selected()) return nightly_commands->run();
   if (*run_cmd) return cmd_run(spec_path, out_dir, quiet);
   if (*validate_cmd) return cmd_validate(validate_path);
   return exit_failed;

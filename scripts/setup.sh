@@ -9,6 +9,7 @@ PKGS=(
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev
   curl python3
+  slurm-wlm munge  # tests/slurm/run.sh: a one-node Slurm cluster on localhost (about 80 s to install)
   chromium
 )
 SUDO=""

@@ -52,3 +52,15 @@ target_sources(ccmpd_service_tests PRIVATE service/test_web.cpp)
 add_test(NAME web_dashboard COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR}
   ${CMAKE_CURRENT_BINARY_DIR}/web-screenshots)
 set_tests_properties(web_dashboard PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+
+# Issue 8: comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
+# integration script (a one-node cluster on localhost; skipped, exit 77, only where Slurm cannot start).
+add_executable(ccmpd_nightly_tests unit/test_compare.cpp unit/test_slurm_executor.cpp)
+target_link_libraries(ccmpd_nightly_tests PRIVATE ccmpd_server ccmpd_solver GTest::gtest_main)
+target_include_directories(ccmpd_nightly_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/server)
+target_compile_definitions(ccmpd_nightly_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+gtest_discover_tests(ccmpd_nightly_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+add_test(NAME nightly_compare_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/nightly/nightly_cli.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+add_test(NAME slurm_executor_integration COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(nightly_compare_cli slurm_executor_integration PROPERTIES TIMEOUT 600)
+set_tests_properties(slurm_executor_integration PROPERTIES SKIP_RETURN_CODE 77)
