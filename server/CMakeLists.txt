@@ -26,3 +26,6 @@ target_link_libraries(ccmpd_server
   PUBLIC ccmpd_solver CLI11::CLI11
   PRIVATE SQLite::SQLite3 ${HDF5_C_LIBRARIES} PkgConfig::HTTPLIB OpenSSL::Crypto Threads::Threads)
 include(${CMAKE_CURRENT_SOURCE_DIR}/web.cmake)
+
+# Issue 8: baselines, comparisons (JSON + HTML), the nightly suite, the Slurm executor.
+target_sources(ccmpd_server PRIVATE compare.cpp baseline.cpp compare_routes.cpp slurm_executor.cpp nightly_commands.cpp)

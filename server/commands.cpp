@@ -18,6 +18,7 @@
 #include "launcher.hpp"
 #include "report.hpp"
 #include "service.hpp"
+#include "slurm_executor.hpp"
 #include "spec.hpp"
 #include "store.hpp"
 #include "worker.hpp"
@@ -125,6 +126,9 @@ class Commands final : public ServiceCommands {
     serve_->add_option("--max-body", max_body_, "largest request body in bytes")->capture_default_str();
     serve_->add_option("--port-file", port_file_, "write the bound port into this file once listening");
     serve_common_.add(serve_);
+    serve_->add_option("--executor", executor_, "where jobs run: local child processes, or Slurm job arrays (docs/nightly.md)")
+        ->capture_default_str()->check(CLI::IsMember({"local", "slurm"}));
+    slurm_.add(serve_);
 
     study_ = app.add_subcommand("study", "Run a study (base spec + sweep) on local workers without a server; prints the report");
     study_->add_option("study", study_path_, "study file (JSON: base, sweep, mode)")->required();
@@ -172,13 +176,38 @@ class Commands final : public ServiceCommands {
 
     Instance inst;
     if (auto errors = inst.open(serve_common_); !errors.empty()) return print_errors(errors, "serve");
-    HttpService service(*inst.store, http, [&inst] { inst.pool->notify(); }, serve_common_.workers);
+    http.db_path = inst.dir->db_path();
+    // --executor slurm: job arrays instead of the local worker pool (which then never starts).
+    std::unique_ptr<CommandSlurmClient> slurm_client;
+    std::unique_ptr<SlurmExecutor> slurm;
+    if (executor_ == "slurm") {
+      SlurmConfig sc;
+      sc.shared_dir = slurm_.shared_dir.empty() ? inst.dir->path() + "/slurm" : slurm_.shared_dir;
+      sc.results_dir = inst.dir->results_dir();
+      sc.engine = self_executable();
+      sc.chunk_size = slurm_.chunk_size;
+      sc.max_parallel = slurm_.max_parallel;
+      sc.poll_s = slurm_.poll_s;
+      sc.grace_s = slurm_.grace_s;
+      sc.lease_s = std::max(serve_common_.lease_s, 4.0 * slurm_.poll_s + 10.0);
+      sc.threads_per_job = serve_common_.threads_per_job;
+      sc.time_limit_s = serve_common_.job_timeout_s;
+      sc.memory_mb = serve_common_.job_memory_mb;
+      sc.partition = slurm_.partition;
+      sc.extra_args = slurm_.extra_args;
+      slurm_client = std::make_unique<CommandSlurmClient>(inst.launcher, slurm_.bin_dir);
+      slurm = std::make_unique<SlurmExecutor>(inst.dir->db_path(), *slurm_client, inst.clock, sc, inst.owner);
+      if (const int n = slurm->recover(); n > 0) std::fprintf(stderr, "ccmpd: slurm: cancelled %d array(s) of a previous run\n", n);
+    }
+    HttpService service(*inst.store, http, [&inst, &slurm] { if (slurm) slurm->notify(); else inst.pool->notify(); },
+                        serve_common_.workers);
     const int port = service.bind();
     if (port < 0) {
       std::fprintf(stderr, "ccmpd: serve: cannot listen on %s:%d\n", bind_.c_str(), port_);
       return exit_refused;
     }
-    inst.pool->start();
+    if (slurm) slurm->start();
+    else inst.pool->start();
     if (!port_file_.empty()) {
       const std::string tmp = port_file_ + ".tmp";
       { std::ofstream(tmp) << port << "\n"; }
@@ -198,6 +227,7 @@ class Commands final : public ServiceCommands {
     // listen() can end without a signal (socket error): wake the signal thread.
     if (!signalled.load()) pthread_kill(signals.native_handle(), SIGTERM);
     signals.join();
+    if (slurm) slurm->stop();
     inst.pool->stop();
     return ok ? exit_ok : exit_failed;
   }
@@ -281,6 +311,8 @@ class Commands final : public ServiceCommands {
   std::string token_file_, port_file_;
   std::size_t max_body_ = 4u << 20;
   CommonOptions serve_common_, study_common_;
+  std::string executor_ = "local";
+  SlurmOptions slurm_;
   std::string study_path_, format_ = "json";
   bool force_ = false, quiet_ = false;
 };

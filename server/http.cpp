@@ -7,6 +7,7 @@
 #include <regex>
 #include <sstream>
 
+#include "compare_routes.hpp"
 #include "report.hpp"
 #include "server_generated.hpp"
 #include "service.hpp"
@@ -396,6 +397,7 @@ struct HttpService::Impl {
                       kProblemType);
     });
     routes();
+    register_comparison_routes(server, store, config.db_path);  // issue 8
   }
 };
 

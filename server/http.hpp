@@ -20,6 +20,7 @@ struct HttpConfig {
   int port = 8080;                    // 0: any free port (see HttpService::bind)
   std::size_t max_body = 4u << 20;
   std::string token;                  // empty: no authentication
+  std::string db_path;                // the store file, for /v1/baselines and /v1/comparisons (empty: 503)
 };
 
 /// Problem document (RFC 9457).

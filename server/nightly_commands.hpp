@@ -1,0 +1,12 @@
+#pragma once
+// `ccmpd baseline`, `ccmpd compare`, `ccmpd snapshot`, `ccmpd nightly` and `ccmpd slurm-task`
+// (issue 8), registered into the CLI by cli/main.cpp. See docs/nightly.md.
+#include <memory>
+
+#include "commands.hpp"
+
+namespace ccmpd::server {
+
+std::unique_ptr<ServiceCommands> register_nightly_commands(CLI::App& app);
+
+}  // namespace ccmpd::server
