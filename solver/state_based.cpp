@@ -211,6 +211,13 @@ std::vector<double> reactions_from_laws(const Model& m, const std::vector<double
   return F;
 }
 
+std::vector<double> imposed_displacement_reactions(const UniformGrid& grid, const std::vector<NodeKind>& kind, double E,
+                                                   double nu, double thickness, double delta, const std::vector<double>& u) {
+  Model m = Model::make(grid, E, nu, thickness, delta);
+  m.kind = kind;
+  return reactions_from_laws(m, u);
+}
+
 double node_energy_density(const Model& m, const std::vector<double>& u, std::size_t p) {
   const std::size_t S = m.S();
   double theta = 0;

@@ -102,6 +102,12 @@ std::vector<double> reactions_from_laws(const Model& m, const std::vector<double
 /// The linear coupled stiffness K (F = K u), CSR written row by row.
 CsrMatrix assemble(const Model& m);
 
+/// F = K u of the coupled state-based model for a displacement imposed on every node, without
+/// forming K: the entry point for plate2d with pd_model.type = "state_based" (contract: same
+/// family and partial areas as bond-based, omega = 1, no gamma). kind: FEM/PD per node.
+std::vector<double> imposed_displacement_reactions(const UniformGrid& grid, const std::vector<NodeKind>& kind, double E,
+                                                   double nu, double thickness, double delta, const std::vector<double>& u);
+
 /// Strain energy density W of node p from the laws (alive bonds), for patch/energy checks.
 double node_energy_density(const Model& m, const std::vector<double>& u, std::size_t p);
 

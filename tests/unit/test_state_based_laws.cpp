@@ -184,3 +184,24 @@ TEST(Pddo, SecondDerivativesOfAQuadraticAreExact) {
   const auto D2 = pddo::d2_indicator(model, u);
   EXPECT_NEAR(D2[model.grid.index(0, 0)], 6.25, 1e-8);  // corner: a quarter family still fits a quadratic
 }
+
+TEST(StateBasedPlate, ImposedDisplacementEntryPointMatchesTheAssembledOperator) {
+  // plate2d's state-based path: F = K u for a bilinear field across the PD box's lower interface.
+  const auto model = make_model(false);
+  std::vector<double> u(2 * model.nodes(), 0.0);
+  for (std::size_t p = 0; p < model.nodes(); ++p) {
+    const double y = model.y(p);
+    u[2 * p + 1] = y < 4 ? 0.0 : (y < 6 ? 0.25 * (y - 4) : 0.5 - 0.25 * std::min(2.0, y - 6));
+  }
+  const auto F = lps::imposed_displacement_reactions(model.grid, model.kind, model.E, model.nu, model.thickness, model.delta, u);
+  const auto K = lps::assemble(model);
+  Eigen::Map<const Eigen::VectorXd> U(u.data(), static_cast<Eigen::Index>(u.size()));
+  const Eigen::VectorXd KU = K * U;
+  double e = 0, s = 0;
+  for (std::size_t k = 0; k < F.size(); ++k) {
+    e = std::max(e, std::fabs(F[k] - KU[static_cast<Eigen::Index>(k)]));
+    s = std::max(s, std::fabs(F[k]));
+  }
+  EXPECT_GT(s, 1e-3);
+  EXPECT_LT(e, 1e-12 * s);
+}
