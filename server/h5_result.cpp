@@ -190,6 +190,7 @@ Outcome<std::string> Hdf5ResultWriter::write(const ResultFile& f) {
       write_doubles(nodes, "coordinates", f.coordinates, d);
       write_doubles(nodes, "reactions", f.reactions, d);
       write_ints(nodes, "kind", f.kind);
+      if (f.out_of_balance.size() == f.reactions.size()) write_doubles(nodes, "out_of_balance", f.out_of_balance, d);
     }
     if (f.history.is_array() && !f.history.empty()) write_history(file, f.history);
     check(H5Fflush(file, H5F_SCOPE_GLOBAL), "flush");
@@ -288,6 +289,7 @@ Outcome<json> read_result_file(const std::string& path) {
     H5Id g(H5Gopen2(file, "nodes", H5P_DEFAULT), H5Gclose);
     out["nodes"]["coordinates"] = read_doubles(g, "coordinates");
     out["nodes"]["reactions"] = read_doubles(g, "reactions");
+    out["nodes"]["out_of_balance"] = read_doubles(g, "out_of_balance");  // null when absent
   }
   if (H5Lexists(file, "history", H5P_DEFAULT) > 0) {
     H5Id g(H5Gopen2(file, "history", H5P_DEFAULT), H5Gclose);

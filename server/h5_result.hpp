@@ -8,7 +8,8 @@
 //   /result         string: the result document printed by `ccmpd run` (JSON)
 //   /summary/       e_r, sum_F, sum_abs_F, F_analytical (per component); attributes nodes, pd_nodes,
 //                   horizon, m, dx, wall_s, cpu_s, max_rss_kb
-//   /nodes/         coordinates (n x dim), reactions (n x dim, F = K u), kind (n; 0 FEM, 1 PD)
+//   /nodes/         coordinates (n x dim), reactions (n x dim, F = K u), kind (n; 0 FEM, 1 PD),
+//                   out_of_balance (n x dim, the per-node map b of plate2d; only where the run wrote it)
 //   /history/       json (string); one dataset per numeric key of the per-step records
 //                   (nested keys joined by '.'; arrays become n_steps x k)
 #include <nlohmann/json.hpp>
@@ -35,6 +36,7 @@ struct ResultFile {
   std::vector<double> coordinates;  // dim per node
   std::vector<double> reactions;    // dim per node
   std::vector<int> kind;            // per node
+  std::vector<double> out_of_balance;  // dim per node: plate2d's map b (out_of_balance.csv), 0 elsewhere; may be empty
   json history = json::array();
 };
 

@@ -13,6 +13,7 @@
 #include "service.hpp"
 #include "spec.hpp"
 #include "web.hpp"
+#include "web.hpp"
 
 namespace ccmpd::server {
 

@@ -124,12 +124,15 @@ void register_web_routes(httplib::Server& server, Store& store) {
     const json& nodes = (*file).contains("nodes") ? (*file)["nodes"] : json::object();
     json coords = nodes.contains("coordinates") && nodes["coordinates"].is_object() ? nodes["coordinates"] : json();
     json reactions = nodes.contains("reactions") && nodes["reactions"].is_object() ? nodes["reactions"] : json();
+    json oob = nodes.contains("out_of_balance") && nodes["out_of_balance"].is_object() ? nodes["out_of_balance"] : json();
     int dim = 1;
     if (coords.is_object() && coords["shape"].size() == 2) dim = coords["shape"][1].get<int>();
-    send(res, 200, {{"id", job_ref(job->id)}, {"dim", dim},
-                    {"coordinates", coords.is_object() ? coords["data"] : json::array()},
-                    {"reactions", reactions.is_object() ? reactions["data"] : json::array()},
-                    {"what", "node coordinates and reactions F = K u (n x dim, row-major) from result.h5"}});
+    json body = {{"id", job_ref(job->id)}, {"dim", dim},
+                 {"coordinates", coords.is_object() ? coords["data"] : json::array()},
+                 {"reactions", reactions.is_object() ? reactions["data"] : json::array()},
+                 {"what", "node coordinates, reactions F = K u and (plate2d) the out-of-balance map b, n x dim, row-major, from result.h5"}};
+    if (oob.is_object()) body["out_of_balance"] = oob["data"];
+    send(res, 200, body);
   });
 
   server.Get(R"(/v1/jobs/([^/]+)/spec)", [&store](const Request& req, Response& res) {

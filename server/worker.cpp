@@ -47,6 +47,31 @@ bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& 
 
 namespace {
 
+/// out_of_balance.csv (node, coordinates, kind, B per component; only the nodes with b != 0) as a
+/// dense n x dim map.
+bool parse_out_of_balance_csv(const std::string& text, int dim, std::size_t n, std::vector<double>& b) {
+  b.assign(n * static_cast<std::size_t>(dim), 0.0);
+  std::istringstream in(text);
+  std::string line;
+  if (!std::getline(in, line)) return false;  // header
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    std::vector<std::string> cells;
+    std::stringstream ls(line);
+    std::string cell;
+    while (std::getline(ls, cell, ',')) cells.push_back(cell);
+    if (cells.size() != static_cast<std::size_t>(2 + 2 * dim)) return false;
+    try {
+      const std::size_t node = std::stoul(cells[0]);
+      if (node >= n) return false;
+      for (int k = 0; k < dim; ++k) b[node * dim + k] = std::stod(cells[2 + dim + k]);
+    } catch (const std::exception&) {
+      return false;
+    }
+  }
+  return true;
+}
+
 std::string read_text(const std::string& path) {
   std::ifstream in(path);
   if (!in) return {};
@@ -200,6 +225,10 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
     file.reactions.clear();
     file.kind.clear();
   }
+  // plate2d: the per-node out-of-balance map b (docs/plate2d.md), kept for the dashboard.
+  const std::string oob = read_text(dir + "/out/out_of_balance.csv");
+  if (!oob.empty() && !file.kind.empty() && !parse_out_of_balance_csv(oob, file.dim, file.kind.size(), file.out_of_balance))
+    file.out_of_balance.clear();
   auto written = writer_.write(file);
   if (!written) {
     store_.fail(claim, "cannot store the result: " + format_errors(written.errors()), stats);

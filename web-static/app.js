@@ -367,10 +367,15 @@
     if (!n) return card;
     const d = nodes.dim;
     const pts = [];
+    // plate2d stores the per-node out-of-balance map b (Σ b = ΣF, zero away from Γ); otherwise F = K u.
+    const hasB = Array.isArray(nodes.out_of_balance) && nodes.out_of_balance.length === nodes.reactions.length;
     for (let i = 0; i < n; i++) {
       const F = nodes.reactions.slice(i * d, i * d + d);
-      pts.push({x: nodes.coordinates[i * d], y: d > 1 ? nodes.coordinates[i * d + 1] : 0, v: norm(F), F});
+      const B = hasB ? nodes.out_of_balance.slice(i * d, i * d + d) : null;
+      pts.push({x: nodes.coordinates[i * d], y: d > 1 ? nodes.coordinates[i * d + 1] : 0, v: hasB ? norm(B) : norm(F), F});
     }
+    const what = hasB ? 'out-of-balance map |b|' : 'nodal |F| (F = K u)';
+    const unit = hasB ? '|b|' : '|F|';
     const dx = spec && spec.grid ? spec.grid.dx : null;
     if (twoD && d === 2) {
       // The interface Γ: each side coloured by its share of ΣF, corner zones as markers.
@@ -383,8 +388,9 @@
       const markers = (r.corners || []).map((c) => ({x: c.position[0], y: c.position[1], label: c.corner, value: vec(c.out_of_balance)}));
       const maps = h('div', {class: 'plots'});
       card.appendChild(maps);
-      Plot.nodeMap(maps, {id: 'plot-nodemap', title: 'nodal |F| (F = K u), Γ and each side\'s share of ΣF',
-        nodes: pts, dx, segments: segs, markers, unit: '|F|', notes: [`all ${n} nodes; grey: F = 0; labels: out_of_balance (x, y) per side`]});
+      const fig = Plot.nodeMap(maps, {id: 'plot-nodemap', title: `${what} and Γ (whole plate)`,
+        nodes: pts, dx, segments: segs, markers, unit, notes: [`all ${n} nodes; grey: ${unit} = 0; labels: out_of_balance (x, y) per side`]});
+      fig.dataset.source = hasB ? 'out_of_balance' : 'reactions';
       const X = r.interfaces.map((i) => i.position);
       const lo = [Math.min(...r.interfaces.filter((i) => Math.abs(i.normal[0]) > 0.5).map((i) => i.position)),
         Math.min(...r.interfaces.filter((i) => Math.abs(i.normal[1]) > 0.5).map((i) => i.position))];
@@ -392,7 +398,7 @@
         Math.max(...r.interfaces.filter((i) => Math.abs(i.normal[1]) > 0.5).map((i) => i.position))];
       const pad = (r.horizon || 0) + 3 * (dx || 0);
       if (X.length && lo.every(Number.isFinite) && hi.every(Number.isFinite))
-        Plot.nodeMap(maps, {id: 'plot-nodemap-zoom', title: 'the band around Γ (δ + 3 dx)', nodes: pts, dx, segments: segs, markers, unit: '|F|',
+        Plot.nodeMap(maps, {id: 'plot-nodemap-zoom', title: `${what}: the band around Γ (δ + 3 dx)`, nodes: pts, dx, segments: segs, markers, unit,
           crop: {x0: lo[0] - pad, x1: hi[0] + pad, y0: lo[1] - pad, y1: hi[1] + pad},
           notes: ['same colour scale; hover a side or a corner for its out_of_balance']});
     } else {
@@ -539,7 +545,7 @@
       } catch (e) {
         const prob = e.problem || {};
         errors = Array.isArray(prob.errors) && prob.errors.length ? prob.errors : [{pointer: prob.pointer || '', detail: prob.detail || e.message}];
-        status.appendChild(h('div', {class: 'error-box', id: 'submit-error'}, `${e.status} ${prob.title || ''}: ${errors.length} error(s), shown at the fields below`));
+        status.appendChild(h('div', {class: 'error-box', id: 'submit-error'}, `${e.status} ${prob.title || ''}: ${errors.length} error(s), shown at their fields`));
         redraw();
       }
     };

@@ -4,15 +4,20 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <set>
 #include <thread>
 
 #include "clock.hpp"
+#include "h5_result.hpp"
 #include "http.hpp"
+#include "launcher.hpp"
 #include "service.hpp"
 #include "store.hpp"
 #include "test_support.hpp"
+#include "worker.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;
@@ -22,18 +27,33 @@ namespace {
 
 class WebServer {
  public:
-  WebServer() {
+  explicit WebServer(int workers = 0) {
     data_ = std::move(*DataDir::open(dir_ / "data"));
     store_ = std::move(*Store::open(data_->db_path(), clock_));
+    writer_ = std::make_unique<Hdf5ResultWriter>(data_->results_dir());
+    WorkerConfig wc;
+    wc.work_dir = data_->work_dir();
+    wc.engine = CCMPD_BINARY;
+    wc.lease_s = 10;
+    wc.heartbeat_s = 0.5;
+    wc.limits.wall_s = 120;
+#if defined(__SANITIZE_ADDRESS__)
+    wc.limits.memory_bytes = 0;  // ASan reserves terabytes of address space
+#else
+    wc.limits.memory_bytes = std::size_t(2) << 30;
+#endif
+    if (workers > 0) pool_ = std::make_unique<WorkerPool>(data_->db_path(), launcher_, *writer_, clock_, wc, workers, "web");
     HttpConfig hc;
     hc.port = 0;
-    http_ = std::make_unique<HttpService>(*store_, hc, [] {}, 0);
+    http_ = std::make_unique<HttpService>(*store_, hc, [this] { if (pool_) pool_->notify(); }, workers);
     port_ = http_->bind();
+    if (pool_) pool_->start();
     thread_ = std::thread([this] { http_->listen(); });
   }
   ~WebServer() {
     http_->stop();
     thread_.join();
+    if (pool_) pool_->stop();
   }
   httplib::Client client() const {
     httplib::Client c("127.0.0.1", port_);
@@ -47,6 +67,9 @@ class WebServer {
   SystemClock clock_;
   std::unique_ptr<DataDir> data_;
   std::unique_ptr<Store> store_;
+  PosixLauncher launcher_{50};
+  std::unique_ptr<Hdf5ResultWriter> writer_;
+  std::unique_ptr<WorkerPool> pool_;
   std::unique_ptr<HttpService> http_;
   std::thread thread_;
   int port_ = -1;
@@ -157,4 +180,72 @@ TEST(Web, ServesTheEmbeddedDashboard) {
   EXPECT_EQ(missing->get_header_value("Content-Type"), "application/problem+json");
   // The API is unchanged beside it.
   EXPECT_EQ(get_json(c, "/v1/health")["status"], "ok");
+}
+
+// A plate2d run through a worker: /nodes gives every node, the reactions, and the per-node
+// out-of-balance map b of out_of_balance.csv, which sums to the result's sum_F (docs/plate2d.md) and
+// vanishes farther than delta + dx from the interface.
+TEST(Web, Plate2dNodesCarryTheOutOfBalanceMap) {
+  WebServer s(1);
+  auto c = s.client();
+  const auto id = post_file(c, "/v1/jobs", "jobs/plate2d/case_I.json");
+  json job;
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  do {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    job = get_json(c, "/v1/jobs/" + id);
+  } while (job["status"] != "succeeded" && job["status"] != "failed" && std::chrono::steady_clock::now() < end);
+  ASSERT_EQ(job["status"], "succeeded") << job.dump();
+  const json& r = job["result"];
+  const json nodes = get_json(c, "/v1/jobs/" + id + "/nodes");
+  ASSERT_EQ(nodes["dim"], 2);
+  const std::size_t n = r["nodes"].get<std::size_t>();
+  ASSERT_EQ(nodes["coordinates"].size(), 2 * n);
+  ASSERT_EQ(nodes["reactions"].size(), 2 * n);
+  ASSERT_TRUE(nodes.contains("out_of_balance"));
+  ASSERT_EQ(nodes["out_of_balance"].size(), 2 * n);
+  double sum_b[2] = {0, 0}, sum_f[2] = {0, 0}, abs_f[2] = {0, 0};
+  std::size_t nonzero = 0, far = 0;
+  // Gamma: the rectangle of the four interface sides.
+  double lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+  for (const auto& itf : r["interfaces"]) {
+    const int axis = std::fabs(itf["normal"][0].get<double>()) > 0.5 ? 0 : 1;
+    lo[axis] = std::min(lo[axis], itf["position"].get<double>());
+    hi[axis] = std::max(hi[axis], itf["position"].get<double>());
+  }
+  const double band = r["horizon"].get<double>() + 2 * r["dx"].get<double>();
+  for (std::size_t i = 0; i < n; ++i) {
+    const double x = nodes["coordinates"][2 * i], y = nodes["coordinates"][2 * i + 1];
+    const double bx = nodes["out_of_balance"][2 * i], by = nodes["out_of_balance"][2 * i + 1];
+    for (int k = 0; k < 2; ++k) {
+      sum_b[k] += nodes["out_of_balance"][2 * i + k].get<double>();
+      sum_f[k] += nodes["reactions"][2 * i + k].get<double>();
+      abs_f[k] += std::fabs(nodes["reactions"][2 * i + k].get<double>());
+    }
+    if (bx == 0 && by == 0) continue;
+    ++nonzero;
+    const double dxg = std::max({lo[0] - x, x - hi[0], 0.0}), dyg = std::max({lo[1] - y, y - hi[1], 0.0});
+    const bool inside = dxg == 0 && dyg == 0;
+    const double dist = inside ? std::min({x - lo[0], hi[0] - x, y - lo[1], hi[1] - y}) : std::hypot(dxg, dyg);
+    if (dist > band) ++far;
+  }
+  EXPECT_GT(nonzero, 0u);
+  EXPECT_EQ(far, 0u) << "b must vanish farther than delta + dx from Gamma";
+  for (int k = 0; k < 2; ++k) {
+    const double scale = std::max(1e-300, r["sum_abs_F"][k].get<double>());
+    EXPECT_NEAR(sum_b[k], r["sum_F"][k].get<double>(), 1e-9 * scale) << k;
+    EXPECT_NEAR(sum_f[k], r["sum_F"][k].get<double>(), 1e-9 * scale) << k;
+    EXPECT_NEAR(abs_f[k], r["sum_abs_F"][k].get<double>(), 1e-9 * scale) << k;
+  }
+  // A 1D run has reactions but no map.
+  const auto bar = post_file(c, "/v1/jobs", "jobs/bar1d/case_a.json");
+  do {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    job = get_json(c, "/v1/jobs/" + bar);
+  } while (job["status"] != "succeeded" && job["status"] != "failed" && std::chrono::steady_clock::now() < end);
+  ASSERT_EQ(job["status"], "succeeded");
+  const json bar_nodes = get_json(c, "/v1/jobs/" + bar + "/nodes");
+  EXPECT_EQ(bar_nodes["dim"], 1);
+  EXPECT_EQ(bar_nodes["coordinates"].size(), job["result"]["nodes"].get<std::size_t>());
+  EXPECT_FALSE(bar_nodes.contains("out_of_balance"));
 }

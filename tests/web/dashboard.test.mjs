@@ -113,7 +113,15 @@ describe('ccmpd dashboard', () => {
     assert.equal(await page.locator('#plot-nodemap').getAttribute('data-nodes'), String(job.result.nodes));
     assert.equal(await page.locator('#plot-nodemap line.interface').count(), job.result.interfaces.length);
     assert.equal(await page.locator('#interface-table tbody tr').count(), job.result.interfaces.length);
-    assert.ok(Number(await page.locator('#plot-nodemap').getAttribute('data-coloured')) > 0, 'some nodes carry force');
+    // The map is plate2d's per-node out-of-balance map b: one coloured cell per node with b != 0.
+    const {body: nodes} = await api(`/v1/jobs/${PLATE}/nodes`);
+    assert.equal(nodes.out_of_balance.length, 2 * job.result.nodes);
+    let nonzero = 0;
+    for (let i = 0; i < job.result.nodes; i++) if (nodes.out_of_balance[2 * i] !== 0 || nodes.out_of_balance[2 * i + 1] !== 0) nonzero++;
+    assert.ok(nonzero > 0);
+    assert.equal(await page.locator('#plot-nodemap').getAttribute('data-source'), 'out_of_balance');
+    assert.equal(await page.locator('#plot-nodemap').getAttribute('data-coloured'), String(nonzero));
+    assert.equal(await page.locator('#plot-nodemap rect.node.hot').count(), nonzero);
     const spec = JSON.parse(await page.locator('#job-spec').textContent());
     assert.deepEqual(spec.grid, job.result.spec.grid);
     const er = await page.locator('#result-table tr[data-key="e_r"] td').textContent();
