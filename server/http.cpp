@@ -13,7 +13,6 @@
 #include "service.hpp"
 #include "spec.hpp"
 #include "web.hpp"
-#include "web.hpp"
 
 namespace ccmpd::server {
 

@@ -149,8 +149,6 @@ class Store {
   std::optional<StudyRow> study(std::int64_t id);
   /// Every study, newest first (GET /v1/studies, the dashboard's list).
   std::vector<StudyRow> studies();
-  /// Every study, newest first (GET /v1/studies, the dashboard's list).
-  std::vector<StudyRow> studies();
   std::vector<StudyPointRow> study_points(std::int64_t study_id);
   std::map<std::string, int> study_counts(std::int64_t study_id);
   std::optional<ResultRow> result(std::int64_t job_id);
