@@ -136,7 +136,7 @@
     if (!list.length) return h('p', {class: 'muted'}, 'No jobs yet.');
     return h('table', {class: 'list', id: 'job-table'},
       h('thead', {}, h('tr', {}, ['job', 'scene', 'status', 'progress', 'e_r', 'wall s', 'created'].map((t) => h('th', {}, t)))),
-      h('tbody', {}, list.slice(0, 200).map((j) => h('tr', {'data-job': j.id},
+      h('tbody', {}, list.slice(0, 200).map((j) => h('tr', {'data-job': j.id, title: j.error || null},
         h('td', {}, jobLink(j.id)),
         h('td', {}, j.scene),
         h('td', {}, badge(j.status)),

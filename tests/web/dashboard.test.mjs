@@ -59,6 +59,23 @@ describe('ccmpd dashboard', () => {
     await page.locator(`#job-table tr[data-job="${PLATE}"]`).waitFor();
   });
 
+  it('the study list updates live, without reloading', async () => {
+    await page.goto(BASE + '/');
+    await page.locator(`#study-table tr[data-study="${STUDY}"]`).waitFor();
+    await page.evaluate(() => { window.__noReload = true; });
+    const doc = fs.readFileSync(path.join(SRC, 'jobs/studies/table2.json'), 'utf8');
+    const {status, body} = await api('/v1/studies', {method: 'POST', headers: {'Content-Type': 'application/json'}, body: doc});
+    assert.equal(status, 202);
+    const row = page.locator(`#study-table tr[data-study="${body.id}"]`);
+    await row.waitFor();
+    await row.locator('.progress[data-progress="100"]').waitFor({timeout: 120000});
+    const {body: st} = await api(`/v1/studies/${body.id}`);
+    assert.equal(st.done, true);
+    assert.equal(await row.locator('[data-count="succeeded"]').textContent(), `${st.counts.succeeded} succeeded`);
+    assert.equal(await page.evaluate(() => window.__noReload), true, 'the list updated in place');
+    await page.screenshot({path: path.join(SHOTS, 'home.png'), fullPage: true});
+  });
+
   it('study view: points table and plots with the right number of points', async () => {
     const study = JSON.parse(fs.readFileSync(path.join(SRC, 'jobs/studies/table3.json'), 'utf8'));
     const npoints = Object.values(study.sweep)[0].length;
