@@ -447,6 +447,47 @@
     return root;
   }
 
+  // Where each JSON Pointer's value (and, in objects, its key) starts and ends in valid JSON text.
+  function pointerOffsets(text) {
+    const map = new Map();
+    let i = 0;
+    const ws = () => { while (i < text.length && /\s/.test(text[i])) i++; };
+    const str = () => {
+      const s0 = i++;
+      while (i < text.length && text[i] !== '"') i += text[i] === '\\' ? 2 : 1;
+      i++;
+      return JSON.parse(text.slice(s0, i));
+    };
+    const value = (ptr, key) => {
+      ws();
+      const start = i;
+      if (text[i] === '{') {
+        i++; ws();
+        if (text[i] === '}') i++;
+        else for (;;) {
+          ws();
+          const ks = i, k = str();
+          ws(); i++;  // ':'
+          value(`${ptr}/${encodePointerToken(k)}`, ks);
+          ws();
+          if (text[i++] !== ',') break;
+        }
+      } else if (text[i] === '[') {
+        i++; ws();
+        if (text[i] === ']') i++;
+        else for (let n = 0; ; n++) {
+          value(`${ptr}/${n}`, null);
+          ws();
+          if (text[i++] !== ',') break;
+        }
+      } else if (text[i] === '"') str();
+      else while (i < text.length && !/[,\]\}\s]/.test(text[i])) i++;
+      map.set(ptr, {start, end: i, key});
+    };
+    value('', null);
+    return map;
+  }
+
   function setPointer(doc, pointer, value) {
     const parts = pointer.split('/').slice(1).map((t) => t.replace(/~1/g, '/').replace(/~0/g, '~'));
     let o = doc;
@@ -492,6 +533,15 @@
     };
     // Each error goes to the field its pointer names, or to the nearest field above it (a missing key).
     const showErrors = () => {
+      let offsets = null;
+      try { offsets = pointerOffsets(text.value); } catch (e) { offsets = null; }
+      const where = (ptr) => {
+        for (let p = ptr; offsets; p = p.slice(0, p.lastIndexOf('/'))) {
+          if (offsets.has(p)) return offsets.get(p);
+          if (p === '') break;
+        }
+        return null;
+      };
       treeBox.querySelectorAll('.field-error').forEach((e) => e.remove());
       treeBox.querySelectorAll('.field.invalid').forEach((e) => e.classList.remove('invalid'));
       for (const err of errors) {
@@ -502,15 +552,20 @@
           if (row || ptr === '') break;
           ptr = ptr.slice(0, ptr.lastIndexOf('/'));
         }
-        const msg = h('div', {class: 'field-error', 'data-pointer': err.pointer || ''},
-          h('span', {class: 'mono'}, err.pointer || '(document)'), ': ', err.detail || '');
+        const at = where(err.pointer || '');
+        const line = at ? text.value.slice(0, at.key ?? at.start).split('\n').length : null;
+        const msg = h('div', {class: 'field-error', 'data-pointer': err.pointer || '', 'data-line': line},
+          h('span', {class: 'mono'}, err.pointer || '(document)'), ': ', err.detail || '', line ? ` (line ${line})` : '');
         if (row) {
           row.classList.add('invalid');
           const anchor = row.querySelector(':scope > label, :scope > .branch-head');
           (anchor || row).after(msg);
-          if (row === [...treeBox.querySelectorAll('.field.invalid')][0]) {
-            const inp = row.querySelector(':scope > label > input');
-            if (inp) inp.focus();
+          if (err === errors[0] && at) {
+            // Select the offending key and value in the text as well.
+            text.focus();
+            text.setSelectionRange(at.key ?? at.start, at.end);
+            const lh = parseFloat(getComputedStyle(text).lineHeight) || 16;
+            text.scrollTop = Math.max(0, (line - 3) * lh);
           }
         } else treeBox.prepend(msg);
       }

@@ -210,6 +210,11 @@ describe('ccmpd dashboard', () => {
     await field.locator('.field-error').waitFor();
     assert.ok(await field.evaluate((f) => f.classList.contains('invalid')));
     assert.ok((await field.locator('.field-error').textContent()).includes(prob.errors[0].detail));
+    // ... and the key and value are selected in the text, on the line the message names.
+    const sel = await page.locator('#spec-text').evaluate((t) => ({text: t.value.slice(t.selectionStart, t.selectionEnd),
+      line: t.value.slice(0, t.selectionStart).split('\n').length}));
+    assert.match(sel.text, /^"dx"\s*:\s*-1$/);
+    assert.equal(await field.locator('.field-error').getAttribute('data-line'), String(sel.line));
     await page.screenshot({path: path.join(SHOTS, 'submit-error.png'), fullPage: true});
   });
 
