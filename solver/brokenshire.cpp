@@ -71,6 +71,7 @@ Params params_from_spec(const Spec& spec) {
   p.seed_radius = fr.value("seed_radius", 2.0 * p.delta);
   p.seed_fraction = fr.value("seed_fraction", 0.5);
   p.scheme2 = fr.value("scheme2", true);
+  p.update_iterations = static_cast<int>(fr.value("update_iterations", 20.0));
   const json& so = object_or_empty(d, "solver");
   p.solver = so.value("type", std::string("direct")) == "bicgstab" ? SolverKind::bicgstab : SolverKind::direct;
   p.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
@@ -228,6 +229,24 @@ class ReducedSolver {
   // Solves Kff x = b; x holds the initial guess on entry (iterative) and the solution on exit.
   std::optional<std::vector<Error>> solve(const CsrMatrix& Kff, const std::vector<double>& b, std::vector<double>& x) {
     if (P_.solver == SolverKind::direct) {
+      if (P_.update_iterations > 0 && lu_.factorized()) {
+        // The bond state or the typing changed a little: GMRES right-preconditioned by the last
+        // factorization (issue 4's SparseLU::solve_nearby); refactorize when it does not converge.
+        const auto t = Clock::now();
+        int it = 0;
+        auto y = lu_.solve_nearby(Kff, b, 1e-12, P_.update_iterations, it);
+        update_iterations += it;
+        solve_s += since(t);
+        if (y) {
+          x = std::move(*y);
+          last_residual = lu_.stats().residual;
+          last_iterations = it;
+          ++updates;
+          worst_residual = std::max(worst_residual, last_residual);
+          ++solves;
+          return std::nullopt;
+        }
+      }
       auto f = lu_.factorize(Kff);
       if (!f) return f.errors();
       factor_s += lu_.stats().factor_s + lu_.stats().analyse_s;
@@ -280,8 +299,8 @@ class ReducedSolver {
     return std::nullopt;
   }
   double factor_s = 0, solve_s = 0, last_residual = 0, worst_residual = 0;
-  int last_iterations = 0, factorizations = 0, solves = 0;
-  long long total_iterations = 0;
+  int last_iterations = 0, factorizations = 0, solves = 0, updates = 0;
+  long long total_iterations = 0, update_iterations = 0;
 
  private:
   const Params& P_;
@@ -572,6 +591,9 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       {"blas", direct ? blas_in_use() : std::string("(not used)")},
       {"solves", s1.solver.solves + s2.solver.solves},
       {"iterations", s1.solver.total_iterations + s2.solver.total_iterations},
+      {"factorizations", s1.solver.factorizations + s2.solver.factorizations},
+      {"lu_updates", s1.solver.updates + s2.solver.updates},
+      {"lu_update_iterations", s1.solver.update_iterations + s2.solver.update_iterations},
       {"worst_residual", std::max(s1.solver.worst_residual, s2.solver.worst_residual)},
       {"dofs", 3 * n},
       {"free_dofs", s1.sys.free_dofs.size()},

@@ -41,6 +41,7 @@ struct Params {
   int max_events = 100000;
   double seed_radius = 0.0, seed_fraction = 0.5;
   bool scheme2 = true;
+  int update_iterations = 20;              // direct: GMRES on the last LU after a change, at most
   SolverKind solver = SolverKind::direct;
   Preconditioner preconditioner = Preconditioner::jacobi;
   double solver_tolerance = 1e-10;

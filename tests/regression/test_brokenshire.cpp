@@ -73,6 +73,15 @@ TEST(Brokenshire, CrackGrowsFromTheNotch) {
   EXPECT_LE(prev_front, P.seed_radius + P.delta);  // all damage in the PD zone around the notch
   std::printf("brokenshire coarse: %g broken bonds, crack front %.4f m from the notch tip, growth from step %d\n", prev_broken,
               prev_front, r.extra["growth_start_step"].get<int>());
+  std::printf("brokenshire coarse: solver %s\ntimings total %.1f s, assemble %.1f s, %s\nseed step %s, events %s, PD nodes %zu\n",
+              r.extra["solver"].dump().c_str(), r.timings.total_s, r.timings.assemble_s, r.timings.more.dump().c_str(),
+              r.extra["seed_step"].dump().c_str(), r.extra["break_events"].dump().c_str(), r.pd_nodes);
+  for (const auto& h : r.history)
+    if (h["step"].get<int>() % 5 == 0 || h["solves"].get<double>() > 0)
+      std::printf("  step %d F_A %.4g F_B %.4g F_C %.4g F_D %.4g e_r %.3e / %.3e broken %g pd %g/%g solves %g\n", h["step"].get<int>(),
+                  h["F_A"].get<double>(), h["F_B"].get<double>(), h["F_C"].get<double>(), h["F_D"].get<double>(),
+                  h["e_r"]["scheme1"].get<double>(), h["e_r"]["scheme2"].get<double>(), h["broken_bonds"].get<double>(),
+                  h["pd_nodes"].get<double>(), h["pd_nodes_scheme2"].get<double>(), h["solves"].get<double>());
 }
 
 TEST(Brokenshire, ReactionsBalanceWithinErAndCouplingErrorIsSmall) {
