@@ -128,6 +128,13 @@ struct HttpService::Impl {
         return httplib::Server::HandlerResponse::Handled;
       }
     }
+    // Without Content-Length (and without Transfer-Encoding, refused above) cpp-httplib 0.11.4 reads
+    // a request body until the peer closes, with no size limit: refuse it as well.
+    if ((req.method == "POST" || req.method == "PUT" || req.method == "PATCH") && !req.has_header("Content-Length")) {
+      res.set_header("Connection", "close");
+      send_problem(res, req, 411, "Length Required", "request bodies must be sent with Content-Length (Content-Length: 0 for none)");
+      return httplib::Server::HandlerResponse::Handled;
+    }
     return httplib::Server::HandlerResponse::Unhandled;
   }
 

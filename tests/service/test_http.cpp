@@ -388,5 +388,6 @@ TEST(Http, CancelWithoutABody) {
   EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs/j1/cancel HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 200 OK");
   EXPECT_EQ(body_of(c.Get("/v1/jobs/j1"))["status"], "cancelled");
   EXPECT_EQ(raw_status(s.port(), "POST /v1/studies/s1/cancel HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 404 Not Found");
-  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n\r\n").substr(9, 3), "400");  // a spec is needed
+  // Any other body-carrying request without Content-Length would be read until the peer closes.
+  EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 411 Length Required");
 }
