@@ -78,12 +78,33 @@ Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
   return true;
 }
 
+namespace {
+// r = b - K x with long double accumulation: the refinement must see residuals below the rounding
+// of a double product |K| |x| eps, which at 129k dofs is ~1e-13 of ||b|| and would leave the sum of
+// the free-node residuals (= the out-of-balance of a pure-FEM model) near 1e-12.
+void residual_ld(const CsrMatrix& K, const double* x, const double* b, double* r) {
+  const auto n = K.rows();
+  const int* op = K.outerIndexPtr();
+  const int* ip = K.innerIndexPtr();
+  const double* v = K.valuePtr();
+#pragma omp parallel for schedule(static)
+  for (Eigen::Index i = 0; i < n; ++i) {
+    long double acc = b[i];
+    for (int k = op[i]; k < op[i + 1]; ++k) acc -= static_cast<long double>(v[k]) * x[ip[k]];
+    r[i] = static_cast<double>(acc);
+  }
+}
+}  // namespace
+
 double relative_residual(const CsrMatrix& K, const std::vector<double>& x, const std::vector<double>& b) {
-  Eigen::Map<const Eigen::VectorXd> X(x.data(), static_cast<Eigen::Index>(x.size()));
-  Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
-  const Eigen::VectorXd r = K * X - B;
-  const double nb = B.norm();
-  return nb > 0.0 ? r.norm() / nb : r.norm();
+  std::vector<double> r(b.size());
+  residual_ld(K, x.data(), b.data(), r.data());
+  double nr = 0, nb = 0;
+  for (std::size_t k = 0; k < b.size(); ++k) {
+    nr += r[k] * r[k];
+    nb += b[k] * b[k];
+  }
+  return nb > 0.0 ? std::sqrt(nr / nb) : std::sqrt(nr);
 }
 
 Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
@@ -101,12 +122,9 @@ Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
   if (st != UMFPACK_OK) return Error{"", "solve failed: " + umfpack_status(st), ErrorKind::numerical};
   stats_.refinements = 0;
   stats_.residual = relative_residual(*K_, x, b);
-  Eigen::Map<const Eigen::VectorXd> B(b.data(), static_cast<Eigen::Index>(b.size()));
   std::vector<double> r(b.size()), d(b.size());
   while (stats_.residual > options_.residual_tol && stats_.refinements < options_.max_refinements) {
-    Eigen::Map<Eigen::VectorXd> R(r.data(), static_cast<Eigen::Index>(r.size()));
-    Eigen::Map<const Eigen::VectorXd> X(x.data(), static_cast<Eigen::Index>(x.size()));
-    R = B - (*K_) * X;
+    residual_ld(*K_, x.data(), b.data(), r.data());
     st = one(r.data(), d.data());
     if (st != UMFPACK_OK) return Error{"", "refinement solve failed: " + umfpack_status(st), ErrorKind::numerical};
     for (std::size_t k = 0; k < x.size(); ++k) x[k] += d[k];

@@ -142,9 +142,10 @@ namespace {
 struct UnitSolution {
   CsrMatrix K;
   ConstrainedSystem sys;
-  // Refine to the rounding floor: e_r (89) of a pure-FEM model is the solve's free-node residual
-  // (1.2e-12 at 129k dofs without refinement, IRSTEP = 0).
-  SparseLU lu{SolverOptions{1e-15, 2, false}};
+  // Refinement only when the residual check fails (1e-10): refining further lowers ||K u - f|| but
+  // not the sum of the free-node residuals, which is what e_r (89) of a pure-FEM model measures
+  // (129k dofs: 1.24e-12 unrefined, 1.2e-11 after two long-double refinement steps).
+  SparseLU lu;
   std::vector<double> u, F;
 };
 
