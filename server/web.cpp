@@ -52,16 +52,25 @@ void not_found(const httplib::Request& req, httplib::Response& res, const std::s
   res.set_content(problem(404, "Not Found", detail, {}, req.path).dump(2) + "\n", "application/problem+json");
 }
 
-/// Counts, done flag and progress (finished points count 1, running ones their fraction).
+/// Counts, done flag and progress (finished points count 1, running ones their fraction). Reads
+/// no results: the list is polled.
 json study_summary(Store& store, const StudyRow& study) {
-  const auto points = store.study_points(study.id);
-  std::map<std::string, int> counts;
-  for (const char* s : kStatuses) counts[s] = 0;
+  auto counts = store.study_counts(study.id);
+  std::size_t npoints = 0;
   double progress = 0;
-  for (const auto& p : points) {
-    ++counts[p.job.status];
-    if (is_final_status(p.job.status)) progress += 1;
-    else if (p.job.status == "running") progress += std::min(1.0, std::max(0.0, p.job.progress));
+  for (const auto& [status, n] : counts) {
+    npoints += static_cast<std::size_t>(n);
+    if (is_final_status(status)) progress += n;
+  }
+  JobFilter running;
+  running.status = "running";
+  running.study = study.id;
+  running.limit = 500;
+  for (;;) {
+    const auto rows = store.jobs(running);
+    for (const auto& j : rows) progress += std::min(1.0, std::max(0.0, j.progress));
+    if (static_cast<int>(rows.size()) < running.limit) break;
+    running.after_id = rows.back().id;
   }
   const std::string ref = study_ref(study.id);
   json v = {{"id", ref},
@@ -69,10 +78,10 @@ json study_summary(Store& store, const StudyRow& study) {
             {"description", study.doc.value("description", "")},
             {"mode", study.mode},
             {"created_at", study.created_at},
-            {"points", points.size()},
+            {"points", npoints},
             {"counts", counts},
             {"done", counts["queued"] == 0 && counts["running"] == 0},
-            {"progress", points.empty() ? 1.0 : progress / static_cast<double>(points.size())},
+            {"progress", npoints == 0 ? 1.0 : progress / static_cast<double>(npoints)},
             {"links", {{"self", "/v1/studies/" + ref}, {"report", "/v1/studies/" + ref + "/report"}}}};
   if (study.doc.contains("base") && study.doc["base"].is_object()) v["scene"] = study.doc["base"].value("scene", "");
   json keys = json::array();
