@@ -436,6 +436,8 @@ void SlurmExecutor::start() {
   stopping_ = false;
   std::error_code ec;
   fs::create_directories(config_.shared_dir + "/chunks", ec);
+  std::fprintf(stderr, "ccmpd: slurm executor: job arrays of up to %d job(s), %%%d at once, shared directory %s, poll %.3g s\n",
+               config_.chunk_size, config_.max_parallel, config_.shared_dir.c_str(), config_.poll_s);
   thread_ = std::thread([this] { loop(); });
 }
 

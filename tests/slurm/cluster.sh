@@ -70,7 +70,8 @@ MaxArraySize=10001
 NodeName=$host NodeHostname=$(hostname) CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=debug Nodes=$host Default=YES MaxTime=INFINITE State=UP OverSubscribe=YES
 CONF
-  echo "PluginDir=$(dirname "$(find / -xdev -name 'select_cons_tres.so' -path '*slurm*' 2>/dev/null | head -1)")" >>"$d/etc/slurm.conf"
+  # Slurm's compiled-in PluginDir is right for a distribution package; SLURM_PLUGIN_DIR overrides it.
+  [ -n "${SLURM_PLUGIN_DIR:-}" ] && echo "PluginDir=$SLURM_PLUGIN_DIR" >>"$d/etc/slurm.conf"
   export SLURM_CONF="$d/etc/slurm.conf"
   slurmctld -c -f "$SLURM_CONF" >"$d/log/slurmctld.out" 2>&1 || {
     echo "slurm: slurmctld does not start: $(tail -5 "$d/log/slurmctld.out" "$d/log/slurmctld.log" 2>/dev/null)" >&2; return 77; }
