@@ -116,6 +116,18 @@
       transform: `rotate(-90 14 ${(M.t + H - M.b) / 2})`}, svg).textContent = (opts.ylabel || '') + (opts.ylog ? ' (log)' : '');
     if (opts.title) el('text', {x: M.l, y: 18, class: 'plot-title'}, svg).textContent = opts.title;
 
+    // Legend (below the data, so that no point hides behind it)
+    const named = series.filter((s) => s.name);
+    const lg = el('g', {class: 'legend'}, svg);
+    if (named.length)
+      el('rect', {x: W - M.r - 196, y: M.t + 2, width: 192, height: named.length * 15 + 4, class: 'legend-bg'}, lg);
+    named.forEach((s, i) => {
+      const y = M.t + 12 + i * 15;
+      const x = W - M.r - 190;
+      if (s.mode === 'line') el('line', {x1: x, x2: x + 16, y1: y - 4, y2: y - 4, stroke: s.color, 'stroke-dasharray': s.dash || 'none', 'stroke-width': 2}, lg);
+      else el('circle', {cx: x + 8, cy: y - 4, r: 4, fill: s.color}, lg);
+      el('text', {x: x + 22, y, class: 'legend-text'}, lg).textContent = s.name;
+    });
     for (const s of series) {
       const g = el('g', {class: 'series', 'data-name': s.name || ''}, svg);
       if ((s.mode === 'line' || s.mode === 'both') && s.pts.length > 1) {
@@ -131,18 +143,6 @@
         }
       }
     }
-    // Legend
-    const named = series.filter((s) => s.name);
-    const lg = el('g', {class: 'legend'}, svg);
-    if (named.length)
-      el('rect', {x: W - M.r - 196, y: M.t + 2, width: 192, height: named.length * 15 + 4, class: 'legend-bg'}, lg);
-    named.forEach((s, i) => {
-      const y = M.t + 12 + i * 15;
-      const x = W - M.r - 190;
-      if (s.mode === 'line') el('line', {x1: x, x2: x + 16, y1: y - 4, y2: y - 4, stroke: s.color, 'stroke-dasharray': s.dash || 'none', 'stroke-width': 2}, lg);
-      else el('circle', {cx: x + 8, cy: y - 4, r: 4, fill: s.color}, lg);
-      el('text', {x: x + 22, y, class: 'legend-text'}, lg).textContent = s.name;
-    });
     wrap.dataset.points = String(shown);
     wrap.dataset.skipped = String(skipped);
     const cap = document.createElement('figcaption');

@@ -168,6 +168,32 @@ describe('ccmpd dashboard', () => {
     }
   });
 
+  it('crack run from the engine: the job view plots e_r per step for both schemes', async () => {
+    // The job and history documents are the service's format around a real `ccmpd run` result of
+    // the same spec, served by a route stub (the service cannot run it yet: see the test above).
+    const result = JSON.parse(fs.readFileSync(process.env.CRACK_RESULT, 'utf8'));
+    assert.ok(Array.isArray(result.history) && result.history.length > 0);
+    const id = 'j900001';
+    const job = {id, status: 'succeeded', progress: 1, stage: 'done', scene: result.scene, attempts: 1, created_at: 1, finished_at: 2,
+      result, run: {wall_s: 1, cpu_s: 1, max_rss_kb: 1024}, links: {self: `/v1/jobs/${id}`, history: `/v1/jobs/${id}/history`}};
+    const stub = async (route) => {
+      const u = new URL(route.request().url()).pathname;
+      const body = u.endsWith('/history') ? {id, status: 'succeeded', history: result.history, attempts: []}
+        : u.endsWith('/spec') ? {id, spec: result.spec} : u.endsWith('/nodes') ? {id, dim: 2, coordinates: [], reactions: []} : job;
+      await route.fulfill({status: 200, contentType: 'application/json', body: JSON.stringify(body)});
+    };
+    await page.route(`${BASE}/v1/jobs/${id}**`, stub);
+    await page.goto(`${BASE}/#/job/${id}`);
+    await page.locator('#plot-job-history svg').waitFor();
+    for (const scheme of ['scheme1', 'scheme2']) {
+      const expected = result.history.filter((st) => st.e_r && st.e_r[scheme] > 0).length;
+      assert.ok(expected > 0, scheme);
+      assert.equal(await page.locator(`#plot-job-history g.series[data-name="${scheme}"] circle.pt`).count(), expected, scheme);
+    }
+    await page.screenshot({path: path.join(SHOTS, 'job-crack.png'), fullPage: true});
+    await page.unroute(`${BASE}/v1/jobs/${id}**`, stub);
+  });
+
   it('a job submitted through the form runs to completion and shows up', async () => {
     await page.goto(`${BASE}/#/submit`);
     await page.locator('#example-select option[value="jobs/bar1d/case_a.json"]').waitFor({state: 'attached'});

@@ -61,8 +61,12 @@ wait_final "/v1/studies/$study"
 wait_final "/v1/jobs/$plate"
 wait_final "/v1/jobs/$crack"
 
+# The same crack run straight from the engine (ccmpd run): its per-step history feeds the history-plot
+# check while the service cannot run three_point_bending specs (see docs/dashboard.md).
+"$bin" run "$here/specs/crack_small.json" >"$tmp/crack_result.json" 2>"$tmp/crack_run.log" || { cat "$tmp/crack_run.log"; exit 1; }
+
 status=0
-BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" SCREENSHOTS="$shots" \
+CRACK_RESULT="$tmp/crack_result.json" BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" SCREENSHOTS="$shots" \
   CHROMIUM="$chromium_bin" node "$here/dashboard.test.mjs" || status=$?
 if [ "$status" -eq 0 ] && [ "${CCMPD_UPDATE_SCREENSHOT:-0}" = "1" ]; then
   cp "$shots/study.png" "$src/docs/dashboard.png"
