@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <memory>
+#include <numbers>
 #include <optional>
 #include <set>
 
@@ -90,7 +91,7 @@ Params params_from_spec(const Spec& spec) {
 }
 
 std::array<double, 3> notch_normal(const Params& p) {
-  const double a = p.notch_angle_deg * M_PI / 180.0;
+  const double a = p.notch_angle_deg * std::numbers::pi / 180.0;
   return {std::sin(a), std::cos(a), 0.0};
 }
 
@@ -115,7 +116,7 @@ bool notch_cuts_bond(const Params& p, const std::array<double, 3>& a, const std:
 }
 
 double distance_to_notch_tip(const Params& p, const std::array<double, 3>& x) {
-  const double a = p.notch_angle_deg * M_PI / 180.0;
+  const double a = p.notch_angle_deg * std::numbers::pi / 180.0;
   const std::array<double, 3> t{std::cos(a), -std::sin(a), 0.0};
   const std::array<double, 3> c{p.notch_centre[0], p.notch_centre[1], p.size[2] - p.notch_depth};
   // The tip segment: c + tau t with 0 <= y <= W.
