@@ -39,7 +39,7 @@
   function logTicks(lo, hi) {  // lo, hi: log10 values
     const out = [];
     const a = Math.floor(lo), b = Math.ceil(hi);
-    const mult = b - a <= 2 ? [1, 2, 5] : [1];
+    const mult = b - a <= 3 ? [1, 2, 5] : [1];
     const every = Math.max(1, Math.ceil((b - a) / 8));
     for (let d = a; d <= b; d += every)
       for (const m of mult) {
