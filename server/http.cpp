@@ -140,18 +140,15 @@ struct HttpService::Impl {
 
   /// Parses a JSON request body; sends 400 and returns false when malformed.
   static bool parse_body(const httplib::Request& req, httplib::Response& res, json& out) {
-    out = json::parse(req.body, nullptr, false);
-    if (out.is_discarded()) {
-      std::string why;
-      try {
-        const json again = json::parse(req.body);
-        (void)again;
-      } catch (const json::parse_error& e) {
-        why = e.what();
-      }
-      send_problem(res, req, 400, "Malformed JSON", "the request body is not valid JSON: " + why, {{"", why}});
+    // parse_json_text never throws (a number like 1e999 overflows a double: nlohmann's out_of_range
+    // must not become a 500) and names the pointer where parsing stopped (issue 9).
+    auto parsed = parse_json_text(req.body);
+    if (!parsed) {
+      const Error& e = parsed.errors().front();
+      send_problem(res, req, 400, "Malformed JSON", "the request body is not valid JSON: " + e.reason, {{e.pointer, e.reason}});
       return false;
     }
+    out = std::move(*parsed);
     return true;
   }
 

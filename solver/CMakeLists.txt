@@ -34,3 +34,6 @@ find_path(CCMPD_SUITESPARSE_INCLUDE umfpack.h PATH_SUFFIXES suitesparse REQUIRED
 find_package(HDF5 REQUIRED COMPONENTS C)
 target_include_directories(ccmpd_solver PRIVATE ${CCMPD_SUITESPARSE_INCLUDE} ${HDF5_INCLUDE_DIRS})
 target_link_libraries(ccmpd_solver PRIVATE ${CCMPD_UMFPACK_LIB} ${HDF5_C_LIBRARIES} ${CMAKE_DL_LIBS})
+
+# Issue 9: the numerics block of results (rounding floor of e_r; rcond, residual, refinements).
+target_sources(ccmpd_solver PRIVATE stability.cpp)

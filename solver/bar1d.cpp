@@ -8,6 +8,7 @@
 #include "expression.hpp"
 #include "fem_element.hpp"
 #include "micromodulus.hpp"
+#include "stability.hpp"
 
 namespace ccmpd::bar1d {
 
@@ -52,7 +53,7 @@ Model Model::from_spec(const Spec& spec) {
   m.E = spec.material.E;
   m.delta = spec.horizon;
   m.alpha = spec.pd_model.alpha;
-  m.c = micromodulus_1d(m.E, m.delta, m.alpha);
+  m.c = micromodulus_1d(spec.material.E_pd.value_or(m.E), m.delta, m.alpha);
   while (partial_length(static_cast<double>(m.reach + 1) * m.grid.dx, m.grid.dx, m.delta) > 1e-12 * m.grid.dx) ++m.reach;
   m.bond_weight.assign(m.reach + 1, 0.0);
   for (std::size_t s = 1; s <= m.reach; ++s) {
@@ -60,6 +61,13 @@ Model Model::from_spec(const Spec& spec) {
     m.bond_weight[s] = micromodulus_at(m.c, m.alpha, r) * partial_length(r, m.grid.dx, m.delta) * m.grid.dx * m.A * m.A;
   }
   return m;
+}
+
+double abs_product_sum(const Model& model, const std::vector<double>& u) {
+  double acc = 0.0;
+  for (std::size_t i = 0; i < model.nodes(); ++i)
+    visit_row(model, i, [&](std::size_t j, double v) { acc += std::fabs(v * u[j]); });
+  return acc;
 }
 
 std::vector<double> apply_stiffness(const Model& model, const std::vector<double>& u) {
@@ -135,9 +143,11 @@ std::vector<Error> check(const Spec& spec) {
   if (!errors.empty()) return errors;
   if (hi - lo < delta - tol)
     errors.push_back({"/pd_region", "the PD region must be at least one horizon long (section 3.1: x_IR - x_IL >= delta)"});
-  if (lo - delta < -tol)
+  // pd_region.allow_boundary (docs/stability.md) lifts the two rules below: the PD region may then
+  // reach the bar ends, where its families are cut short (PD surface effect, no CCM beyond).
+  if (lo - delta < -tol && !spec.pd_allow_boundary)
     errors.push_back({"/pd_region/min/0", "needs at least one horizon of CCM to its left (section 3.1: x_IL - delta >= 0)"});
-  if (hi + delta > L + tol)
+  if (hi + delta > L + tol && !spec.pd_allow_boundary)
     errors.push_back({"/pd_region/max/0", "needs at least one horizon of CCM to its right (section 3.1: x_IR + delta <= L)"});
   // Some node i dx lies in [lo, hi] (checked arithmetically: the grid may be too large to build).
   if (errors.empty() && std::ceil((lo - tol) / spec.dx) > std::floor((hi + tol) / spec.dx))
@@ -203,6 +213,11 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   }
   r.F_analytical = std::vector<double>{F_total};
   r.extra["micromodulus_c"] = model.c;
+  if (spec.material.E_pd) r.extra["E_pd"] = *spec.material.E_pd;
+  if (model.kind.front() == NodeKind::pd || model.kind.back() == NodeKind::pd)
+    r.warnings.push_back("pd_region.allow_boundary: the PD region reaches a bar end, where its families are cut short "
+                         "(PD surface effect); the out-of-balance there is not the coupling's alone");
+  r.extra["numerics"] = no_solve_numerics(abs_product_sum(model, u), r.sum_abs_F[0], 2 * model.reach + 1);
   r.timings.assemble_s = apply_s;
   r.timings.more["apply_s"] = apply_s;
   r.extra["operator"] = "matrix-free";

@@ -31,6 +31,9 @@ struct Model {
 /// F = K u without forming K (row by row; the coupling rule picks the terms of each row).
 std::vector<double> apply_stiffness(const Model& model, const std::vector<double>& u);
 
+/// sum_i sum_j |K_ij u_j|: the scale of the rounding error of F = K u (docs/stability.md).
+double abs_product_sum(const Model& model, const std::vector<double>& u);
+
 /// The assembled coupled stiffness K (CSR, written row by row).
 Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& model);
 

@@ -2,6 +2,7 @@
 
 #include <muParser.h>
 
+#include <algorithm>
 #include <cmath>
 #include <regex>
 
@@ -52,6 +53,11 @@ Outcome<ExpressionField> ExpressionField::compile(const std::vector<std::string>
   for (std::size_t k = 0; k < expressions.size(); ++k) {
     c.parsers.emplace_back();
     mu::Parser& p = c.parsers.back();
+    // muparser reads a C string: an embedded NUL would silently cut the expression short.
+    if (std::any_of(expressions[k].begin(), expressions[k].end(), [](char ch) { return ch >= 0 && ch < 0x20 && ch != '\t'; })) {
+      errors.push_back({pointer_prefix + "/" + std::to_string(k), "the expression contains a control character"});
+      continue;
+    }
     try {
       p.DefineVar("x", &c.x);
       p.DefineVar("y", &c.y);

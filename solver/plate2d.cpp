@@ -1,5 +1,7 @@
 #include "plate2d.hpp"
 
+#include "stability.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
@@ -158,7 +160,7 @@ Model Model::from_spec(const Spec& spec, double gamma) {
   m.delta = spec.horizon;
   m.alpha = spec.pd_model.alpha;
   m.gamma = gamma;
-  m.c = micromodulus_2d(m.E, m.delta, m.alpha) * gamma;
+  m.c = micromodulus_2d(spec.material.E_pd.value_or(m.E), m.delta, m.alpha) * gamma;
   m.ke = q4_plane_stress_stiffness(m.E, m.nu, m.thickness);
   // Interior PD nodes share one stencil of partial areas: computed once.
   for (const auto& s : family_stencil(m.delta, m.grid.dx))
@@ -186,6 +188,16 @@ std::vector<double> apply_stiffness_reference(const Model& model, const std::vec
     F[2 * p + 1] = fy;
   }
   return F;
+}
+
+std::array<double, 2> abs_product_sum(const Model& model, const std::vector<double>& u) {
+  double ax = 0, ay = 0;
+  for (std::size_t p = 0; p < model.nodes(); ++p)
+    visit_row(model, p, [&](std::size_t q, double b00, double b01, double b10, double b11) {
+      ax += std::fabs(b00 * u[2 * q]) + std::fabs(b01 * u[2 * q + 1]);
+      ay += std::fabs(b10 * u[2 * q]) + std::fabs(b11 * u[2 * q + 1]);
+    });
+  return {ax, ay};
 }
 
 std::vector<double> apply_stiffness(const Model& m, const std::vector<double>& u) {
@@ -451,9 +463,13 @@ std::vector<Error> check(const Spec& spec) {
                                                     "; the last node is at " + num(L)});
   }
   if (!errors.empty()) return errors;
-  const auto kinds = classify_box(grid, spec.pd_min, spec.pd_max);
-  if (std::none_of(kinds.begin(), kinds.end(), [](NodeKind k) { return k == NodeKind::pd; }))
-    errors.push_back({"/pd_region", "contains no grid node"});
+  // Some node lies in the box on each axis (checked arithmetically, without building the grid: a
+  // hostile or absurd grid must reach the resource guard, not allocate here).
+  for (std::size_t k = 0; k < 2; ++k)
+    if (std::ceil((spec.pd_min[k] - tol) / spec.dx) > std::floor((spec.pd_max[k] + tol) / spec.dx)) {
+      errors.push_back({"/pd_region", "contains no grid node"});
+      break;
+    }
   return errors;
 }
 
@@ -680,6 +696,16 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   r.extra["pd_model"] = state_based ? "state_based (linearized LPS, omega = 1, solver/state_based.hpp)" : "bond_based";
   r.extra["operator"] = "matrix-free";
   r.extra["family_size"] = model.bonds.size();
+  {
+    // Rounding floor of e_r (docs/stability.md). The LPS rows are estimated with the bond-based
+    // stencil of the same grid (same family; a row also reaches the families of its neighbours'
+    // dilatations, hence 4 S terms instead of 2 S).
+    const auto abs_terms = abs_product_sum(model, u);
+    const std::size_t terms = (state_based ? 4 : 2) * model.bonds.size() + 18;
+    r.extra["numerics"] = no_solve_numerics({abs_terms[0], abs_terms[1]}, r.sum_abs_F, terms);
+    if (state_based) r.extra["numerics"]["e_r_floor_note"] = "state-based rows estimated with the bond-based stencil magnitudes";
+  }
+  if (spec.material.E_pd) r.extra["E_pd"] = *spec.material.E_pd;
   r.extra["thickness_convention"] = "FEM and PD rows both carry the thickness h (PD: h A_i sum_j ...)";
   r.timings.assemble_s = apply_s;
   r.timings.more["apply_s"] = apply_s;

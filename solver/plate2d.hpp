@@ -68,6 +68,10 @@ std::vector<double> apply_stiffness(const Model& model, const std::vector<double
 /// The same product through the generic row visitor only (reference for tests).
 std::vector<double> apply_stiffness_reference(const Model& model, const std::vector<double>& u);
 
+/// Per component, sum over the rows of sum_q |B_pq u_q| (the scale of the rounding error of F = K u;
+/// docs/stability.md).
+std::array<double, 2> abs_product_sum(const Model& model, const std::vector<double>& u);
+
 /// The assembled coupled stiffness (2 dofs per node, CSR written row by row).
 Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& model);
 

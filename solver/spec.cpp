@@ -67,9 +67,15 @@ std::string refine_pointer(const std::string& pointer, const std::string& descri
   }
   if (pos == std::string::npos) return pointer;
   auto start = pos + marker.size();
-  auto end = description.find('\'', start);
-  if (end == std::string::npos) return pointer;
-  return pointer + "/" + description.substr(start, end - start);
+  auto end = description.rfind('\'');
+  if (end == std::string::npos || end < start) return pointer;
+  std::string escaped;  // RFC 6901: '~' -> "~0", '/' -> "~1"
+  for (char ch : description.substr(start, end - start)) {
+    if (ch == '~') escaped += "~0";
+    else if (ch == '/') escaped += "~1";
+    else escaped += ch;
+  }
+  return pointer + "/" + escaped;
 }
 
 }  // namespace
@@ -165,12 +171,24 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
     if (spec.dx > spec.size[k]) {
       errors.push_back({"/grid/dx", "larger than the domain along axis " + std::to_string(k)});
     }
+    // Near-duplicate nodes (docs/stability.md): beyond 2^52 cells per axis neighbouring coordinates
+    // i dx and (i + 1) dx round to the same double.
+    if (spec.size[k] / spec.dx >= 4503599627370496.0) {
+      errors.push_back({"/grid/dx", "L/dx = " + format_number(spec.size[k] / spec.dx) + " along axis " + std::to_string(k) +
+                                        " reaches 2^52: neighbouring node coordinates collide in double precision"});
+    }
   }
 
   const json& mat = d["material"];
   spec.material.E = mat["E"].get<double>();
   spec.material.nu = mat.value("nu", 0.0);
   spec.material.thickness = mat.value("thickness", 1.0);
+  if (mat.contains("E_pd")) {
+    spec.material.E_pd = mat["E_pd"].get<double>();
+    const bool bond_based = !d.contains("pd_model") || d["pd_model"].value("type", std::string("bond_based")) == "bond_based";
+    if (!(spec.scene == "bar1d" || (spec.scene == "plate2d" && bond_based)))
+      errors.push_back({"/material/E_pd", "a separate PD modulus is implemented for bar1d and bond-based plate2d only"});
+  }
 
   const json& pdm = d.contains("pd_model") ? d["pd_model"] : json::object();
   spec.pd_model.type = pdm.value("type", std::string("bond_based")) == "state_based" ? PdModelType::state_based
@@ -186,6 +204,22 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
   if (d.contains("pd_region")) {
     spec.pd_min = numbers(d["pd_region"]["min"]);
     spec.pd_max = numbers(d["pd_region"]["max"]);
+    spec.pd_allow_boundary = d["pd_region"].value("allow_boundary", false);
+    if (spec.pd_allow_boundary && spec.scene != "bar1d")
+      errors.push_back({"/pd_region/allow_boundary", "a PD region touching the domain boundary is implemented for bar1d only"});
+    // Near-duplicate interface (docs/stability.md): a bound closer to a node than 1e-6 dx but outside
+    // the 1e-9 dx tolerance makes that node's kind a matter of rounding: refuse it.
+    for (const char* key : {"min", "max"}) {
+      const auto& v = std::string(key) == "min" ? spec.pd_min : spec.pd_max;
+      for (std::size_t k = 0; k < v.size(); ++k) {
+        const double t = v[k] / spec.dx, off = std::fabs(t - std::nearbyint(t));
+        if (std::isfinite(t) && off > 1e-9 + 8.0 * 2.220446049250313e-16 * std::fabs(t) && off <= 1e-6)
+          errors.push_back({std::string("/pd_region/") + key + "/" + std::to_string(k),
+                            "lies " + format_number(off) + " dx from the node at " + format_number(std::nearbyint(t) * spec.dx) +
+                                ": closer than 1e-6 dx but outside the 1e-9 dx tolerance, so that node's kind would depend on "
+                                "rounding; put the bound on the node or at least 1e-6 dx away"});
+      }
+    }
     for (const char* key : {"min", "max"}) {
       const auto& v = std::string(key) == "min" ? spec.pd_min : spec.pd_max;
       if (static_cast<int>(v.size()) != scene.dim)
@@ -250,14 +284,117 @@ Outcome<Spec> parse_spec(const json& doc) {
   return spec;
 }
 
-Outcome<Spec> parse_spec_text(const std::string& text) {
+namespace {
+
+// SAX pass that only tracks where it is, so that a JSON error (a syntax error, or a number that
+// overflows a double, e.g. 1e999) names the JSON Pointer of the value it broke in.
+class LocatingSax final : public nlohmann::json_sax<json> {
+ public:
+  std::string pointer() const {
+    std::string p;
+    for (std::size_t k = 0; k < frames_.size(); ++k) {
+      const Frame& f = frames_[k];
+      if (f.object && !f.has_key) break;
+      // The innermost array has not counted the element that failed yet.
+      const long long index = k + 1 == frames_.size() ? f.index + 1 : f.index;
+      std::string token = f.object ? f.key : std::to_string(index);
+      std::string escaped;
+      for (char ch : token) {
+        if (ch == '~') escaped += "~0";
+        else if (ch == '/') escaped += "~1";
+        else escaped += ch;
+      }
+      p += "/" + escaped;
+    }
+    return p;
+  }
+  std::string message;
+
+  bool null() override { return value(); }
+  bool boolean(bool) override { return value(); }
+  bool number_integer(number_integer_t) override { return value(); }
+  bool number_unsigned(number_unsigned_t) override { return value(); }
+  bool number_float(number_float_t, const string_t&) override { return value(); }
+  bool string(string_t&) override { return value(); }
+  bool binary(binary_t&) override { return value(); }
+  bool start_object(std::size_t) override { return open(true); }
+  bool key(string_t& k) override {
+    frames_.back().key = k;
+    frames_.back().has_key = true;
+    return true;
+  }
+  bool end_object() override { return close(); }
+  bool start_array(std::size_t) override { return open(false); }
+  bool end_array() override { return close(); }
+  bool parse_error(std::size_t, const std::string&, const nlohmann::detail::exception& e) override {
+    message = e.what();
+    return false;
+  }
+
+ private:
+  struct Frame {
+    bool object = false;
+    bool has_key = false;
+    std::string key;
+    long long index = -1;
+  };
+  std::vector<Frame> frames_;
+  // An array element starts: advance the index of the enclosing array.
+  void element() {
+    if (!frames_.empty() && !frames_.back().object) ++frames_.back().index;
+  }
+  bool value() {
+    element();
+    if (!frames_.empty() && frames_.back().object) frames_.back().has_key = false;
+    return true;
+  }
+  bool open(bool object) {
+    element();
+    frames_.push_back({object, false, {}, -1});
+    return true;
+  }
+  bool close() {
+    frames_.pop_back();
+    if (!frames_.empty() && frames_.back().object) frames_.back().has_key = false;
+    return true;
+  }
+};
+
+}  // namespace
+
+Outcome<json> parse_json_text(const std::string& text) {
   json doc;
   try {
-    doc = json::parse(text);
-  } catch (const json::parse_error& e) {
-    return Error{"", std::string("not valid JSON: ") + e.what()};
+    doc = json::parse(text, nullptr, false);  // no exceptions: a discarded value on any error
+  } catch (const json::exception&) {
+    doc = json(json::value_t::discarded);
   }
-  return parse_spec(doc);
+  if (!doc.is_discarded()) return doc;
+  LocatingSax sax;
+  try {
+    json::sax_parse(text, &sax);
+  } catch (const json::exception& e) {
+    if (sax.message.empty()) sax.message = e.what();
+  }
+  // nlohmann quotes the bytes it read last, which may be invalid UTF-8: keep the message ASCII so
+  // that it can travel in a JSON document (problem+json, result stores) itself.
+  std::string why;
+  for (unsigned char ch : sax.message.empty() ? std::string("parse error") : sax.message) {
+    if (ch >= 0x20 && ch < 0x7f) {
+      why += static_cast<char>(ch);
+    } else {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02x", ch);
+      why += hex;
+    }
+  }
+  return Error{sax.pointer(), "not valid JSON: " + why};
+}
+
+Outcome<Spec> parse_spec_text(const std::string& text) {
+  auto doc = parse_json_text(text);
+  if (!doc) return doc.errors();
+  return parse_spec(*doc);
 }
 
 }  // namespace ccmpd

@@ -19,6 +19,9 @@ struct Material {
   double E = 1.0;
   double nu = 0.0;
   double thickness = 1.0;  // 2D plane stress; the 1D bar has A = 1
+  /// material.E_pd: Young's modulus the PD micromodulus is calibrated to (bar1d, plate2d
+  /// bond-based); empty = E. A FEM/PD modulus mismatch (docs/stability.md).
+  std::optional<double> E_pd;
 };
 
 struct PdModel {
@@ -41,6 +44,7 @@ struct Spec {
   double horizon = 0.0;               // delta
   double m = 0.0;                     // delta / dx
   std::vector<double> pd_min, pd_max; // empty when the scene has no fixed PD region
+  bool pd_allow_boundary = false;     // pd_region.allow_boundary: the PD region may touch the domain ends (bar1d)
   Material material;
   PdModel pd_model;
   Displacement displacement;
@@ -50,7 +54,11 @@ struct Spec {
 /// scene-specific semantic rules. Every error names its JSON Pointer.
 Outcome<Spec> parse_spec(const nlohmann::json& doc);
 
-/// Parses text first (a JSON syntax error is reported at pointer "").
+/// Parses JSON text without throwing. A syntax error, or a number that overflows a double (1e999),
+/// is one error naming the JSON Pointer of the value where parsing stopped ("" at the top level).
+Outcome<nlohmann::json> parse_json_text(const std::string& text);
+
+/// Parses text first (a JSON error is reported as parse_json_text does).
 Outcome<Spec> parse_spec_text(const std::string& text);
 
 /// Schema errors only (used by parse_spec and by the service for fast 400/422 answers).

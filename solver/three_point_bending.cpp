@@ -10,6 +10,7 @@
 #include "partial_area.hpp"
 #include "pddo.hpp"
 #include "sparse_solver.hpp"
+#include "stability.hpp"
 
 namespace ccmpd::three_point_bending {
 
@@ -69,6 +70,16 @@ Params params_from_spec(const Spec& spec) {
   steps.insert(p.steps);
   p.snapshot_steps.assign(steps.begin(), steps.end());
   return p;
+}
+
+double memory_bytes(const Spec& spec) {
+  double n = 1.0;
+  for (double L : spec.size) n *= std::floor(L / spec.dx + 1e-9) + 1.0;
+  // Family sizes without building a stencil (the grid may be absurd): disk areas in cells, + ring.
+  const double m = spec.horizon / spec.dx, pi = 3.14159265358979323846;
+  const double S = pi * (m + 1.0) * (m + 1.0), S2 = pi * (2.0 * m + 1.0) * (2.0 * m + 1.0);
+  const double nnz = 4.0 * n * S2;
+  return 2.0 * nnz * (40.0 + 4.0 * 8.0) + n * (2.0 * S + 30.0 * 8.0);
 }
 
 bool crosses_precrack(double xp, double yp, double xq, double yq, double xc, double a) {
@@ -153,7 +164,14 @@ struct Counters {
   double assemble_s = 0, reduce_s = 0, analyse_s = 0, factor_s = 0, solve_s = 0, check_s = 0, post_s = 0;
   int factorizations = 0, symbolic_reused = 0, gmres_solves = 0, gmres_iterations = 0;
   double worst_residual = 0, min_rcond = 1.0;
+  int refinements = 0, max_refinements = 0;  // explicit refinement steps of the LU solves (total, most in one)
 };
+
+// Stability guards (docs/stability.md): a factorization whose condition estimate is below
+// kMinRcond is singular to working precision (a rigid-body mode the supports leave free), and a
+// solve whose residual stays above kMaxResidual after refinement is not trusted.
+constexpr double kMinRcond = 1e-13;
+constexpr double kMaxResidual = 1e-8;
 
 std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std::vector<DofConstraint>& bc, UnitSolution& out,
                                              Counters& c, int update_iterations) {
@@ -185,8 +203,21 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
     }
   }
   auto f = out.lu.factorize(out.sys.Kff);
-  if (!f) return f.errors();
+  if (!f) {
+    auto errors = f.errors();
+    for (auto& e : errors)
+      if (e.pointer.empty()) {
+        e.pointer = "/supports";
+        e.reason += ": the supports leave a rigid-body motion free (supports.A_type \"roller\" fixes no x displacement)";
+      }
+    return errors;
+  }
   const auto& st = out.lu.stats();
+  if (!(st.rcond >= kMinRcond))
+    return std::vector<Error>{{"/supports", "the stiffness is singular to working precision (UMFPACK rcond " + format_number(st.rcond) +
+                                                " < " + format_number(kMinRcond) +
+                                                "): the supports leave a rigid-body motion free (supports.A_type \"roller\" fixes no x displacement)",
+                               ErrorKind::numerical}};
   c.analyse_s += st.analyse_s;
   c.factor_s += st.factor_s;
   ++c.factorizations;
@@ -194,6 +225,13 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
   c.min_rcond = std::min(c.min_rcond, st.rcond);
   auto x = out.lu.solve(rhs);
   if (!x) return x.errors();
+  c.refinements += out.lu.stats().refinements;
+  c.max_refinements = std::max(c.max_refinements, out.lu.stats().refinements);
+  if (!(out.lu.stats().residual <= kMaxResidual))
+    return std::vector<Error>{{"", "the solve did not reach ||K u - f|| / ||f|| <= " + format_number(kMaxResidual) + " (residual " +
+                                       format_number(out.lu.stats().residual) + " after " + std::to_string(out.lu.stats().refinements) +
+                                       " refinement steps, rcond " + format_number(out.lu.stats().rcond) + ")",
+                               ErrorKind::numerical}};
   c.solve_s += out.lu.stats().solve_s;
   c.worst_residual = std::max(c.worst_residual, out.lu.stats().residual);
   out.u = expand(out.sys, *x, 1.0, 2 * model.nodes());
@@ -250,7 +288,10 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   // Supports: A pinned, B roller (u_y = 0), C: u_y = -lambda (unit value, scaled per step).
   const std::size_t nA = nearest_node(grid, P.A[0], P.A[1]), nB = nearest_node(grid, P.B[0], P.B[1]),
                     nC = nearest_node(grid, P.C[0], P.C[1]);
-  const std::vector<DofConstraint> bc = {{2 * nA, 0.0}, {2 * nA + 1, 0.0}, {2 * nB + 1, 0.0}, {2 * nC + 1, -1.0}};
+  // supports.A_type "roller" (docs/stability.md): A fixes u_y only, so nothing fixes the x translation.
+  const bool a_roller = spec.doc.contains("supports") && spec.doc["supports"].value("A_type", std::string("pinned")) == "roller";
+  std::vector<DofConstraint> bc = {{2 * nA, 0.0}, {2 * nA + 1, 0.0}, {2 * nB + 1, 0.0}, {2 * nC + 1, -1.0}};
+  if (a_roller) bc.erase(bc.begin());
 
   // Seed zone around the pre-crack tip.
   std::vector<std::uint8_t> seed_zone(n, 0);
@@ -430,7 +471,9 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                        {"min_rcond", cnt.min_rcond},
                        {"worst_residual", cnt.worst_residual},
                        {"dofs", 2 * n},
-                       {"nnz_last", s1.K.nonZeros()}};
+                       {"nnz_last", s1.K.nonZeros()},
+                       {"refinements", cnt.refinements}};
+  r.extra["numerics"] = solve_numerics(cnt.min_rcond, cnt.worst_residual, cnt.refinements, cnt.max_refinements, 1e-10, kMinRcond);
   r.timings.assemble_s = cnt.assemble_s;
   r.timings.more["reduce_s"] = cnt.reduce_s;
   r.timings.more["analyse_s"] = cnt.analyse_s;

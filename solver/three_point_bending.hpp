@@ -54,4 +54,10 @@ inline double out_of_balance_89(double FA, double FB, double FC) {
 std::vector<Error> check(const Spec& spec);
 Outcome<Result> run(const Spec& spec, Progress& progress);
 
+/// Peak memory of run(), estimated before allocating (the resource guard, docs/stability.md): two
+/// operators (scheme 1 and 2), each K, K_ff, K_fc and UMFPACK's copy (about 40 bytes per nonzero)
+/// plus the LU factors (taken as 4 times the nonzeros of K, 8 bytes each); a state-based row
+/// reaches 2 delta (nnz ~ 4 n S(2 delta)); per node the bond state (S bytes) and the fields.
+double memory_bytes(const Spec& spec);
+
 }  // namespace ccmpd::three_point_bending

@@ -64,3 +64,15 @@ add_test(NAME nightly_compare_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/night
 add_test(NAME slurm_executor_integration COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(nightly_compare_cli slurm_executor_integration PROPERTIES TIMEOUT 600)
 set_tests_properties(slurm_executor_integration PROPERTIES SKIP_RETURN_CODE 77)
+
+# Issue 9: stiff and extreme cases (jobs/stability/), invariances, the resource guard, the numerics
+# block; the CLI resource guard per scene (exit 3); >= 1000 generated malformed specs through the
+# CLI and the HTTP API (tests/hostile/, about 1-2 minutes).
+add_executable(ccmpd_stability_tests stability/test_stability.cpp)
+target_link_libraries(ccmpd_stability_tests PRIVATE ccmpd_solver GTest::gtest_main)
+target_compile_definitions(ccmpd_stability_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+target_include_directories(ccmpd_stability_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+gtest_discover_tests(ccmpd_stability_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+add_test(NAME stability_resource_guard_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stability/resource_guard.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+add_test(NAME hostile_input COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run.py $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR} 1000)
+set_tests_properties(hostile_input PROPERTIES TIMEOUT 600)

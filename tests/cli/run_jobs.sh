@@ -6,6 +6,7 @@ ccmpd="$1"; root="$2"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 pass=0; fail=0
 while IFS= read -r spec; do
+  case "$spec" in */jobs/stability/refused/*) continue ;; esac  # must fail: tests/stability/ checks them
   python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); sys.exit(0 if isinstance(d,dict) and "scene" in d and not d.get("heavy") else 1)' "$spec" || continue
   if ! timeout 300 "$ccmpd" run -q "$spec" --out "$tmp/out" >"$tmp/result.json" 2>"$tmp/stderr"; then
     echo "FAIL $spec"; cat "$tmp/stderr"; fail=$((fail+1)); continue
