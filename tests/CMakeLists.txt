@@ -7,6 +7,7 @@ add_executable(ccmpd_tests
   unit/test_sparse_solver.cpp
   unit/test_state_based_laws.cpp
   verification/test_three_point_bending.cpp
+  unit/test_resources.cpp
   unit/test_bar1d_laws.cpp
   verification/test_bar1d_patch.cpp
   regression/test_bar1d_tables.cpp
@@ -46,13 +47,6 @@ add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/se
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
 
-# Dashboard (issue 6): its endpoints and the embedded files (C++), then web-static/ in headless
-# chromium driven by playwright-core (tests/web/run.sh; 77 = skipped without chromium or node).
-target_sources(ccmpd_service_tests PRIVATE service/test_web.cpp)
-add_test(NAME web_dashboard COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR}
-  ${CMAKE_CURRENT_BINARY_DIR}/web-screenshots)
-set_tests_properties(web_dashboard PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
-
 # Issue 8: comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
 # integration script (a one-node cluster on localhost; skipped, exit 77, only where Slurm cannot start).
 add_executable(ccmpd_nightly_tests unit/test_compare.cpp unit/test_slurm_executor.cpp)
@@ -64,6 +58,13 @@ add_test(NAME nightly_compare_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/night
 add_test(NAME slurm_executor_integration COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(nightly_compare_cli slurm_executor_integration PROPERTIES TIMEOUT 600)
 set_tests_properties(slurm_executor_integration PROPERTIES SKIP_RETURN_CODE 77)
+
+# Dashboard (issue 6): its endpoints and the embedded files (C++), then web-static/ in headless
+# chromium driven by playwright-core (tests/web/run.sh; 77 = skipped without chromium or node).
+target_sources(ccmpd_service_tests PRIVATE service/test_web.cpp)
+add_test(NAME web_dashboard COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR}
+  ${CMAKE_CURRENT_BINARY_DIR}/web-screenshots)
+set_tests_properties(web_dashboard PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 
 # Issue 9: stiff and extreme cases (jobs/stability/), invariances, the resource guard, the numerics
 # block; the CLI resource guard per scene (exit 3); >= 1000 generated malformed specs through the
