@@ -7,6 +7,7 @@
 #include <valijson/validator.hpp>
 
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <memory>
 
@@ -241,10 +242,12 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
   }
 }
 
-// 3 and 3.0 are the same number: store every number as a double so that equal specs hash equal.
+// 3 and 3.0 are the same number: integral values are stored as integers, all others as doubles,
+// so that equal specs hash equal and "integer" keys of the schema still accept the resolved spec.
 void normalise_numbers(json& d) {
-  if (d.is_number_integer() || d.is_number_unsigned()) {
-    d = d.get<double>();
+  if (d.is_number_float()) {
+    const double v = d.get<double>();
+    if (std::isfinite(v) && v == std::trunc(v) && std::fabs(v) < 9007199254740992.0) d = static_cast<std::int64_t>(v);
   } else if (d.is_object() || d.is_array()) {
     for (auto& v : d) normalise_numbers(v);
   }
