@@ -255,7 +255,6 @@ void normalise_numbers(json& d) {
 
 // Fills in the defaults so that the stored spec says everything the run used.
 void resolve_defaults(json& d, int dim) {
-  normalise_numbers(d);
   if (!d.contains("pd_model")) d["pd_model"] = json::object();
   json& pdm = d["pd_model"];
   if (!pdm.contains("type")) pdm["type"] = "bond_based";
@@ -263,6 +262,7 @@ void resolve_defaults(json& d, int dim) {
   if (dim == 2 && pdm["type"] == "bond_based" && !pdm.contains("gamma")) pdm["gamma"] = "auto";
   if (dim >= 2 && !d["material"].contains("thickness")) d["material"]["thickness"] = 1.0;
   if (d.contains("displacement") && !d["displacement"].contains("params")) d["displacement"]["params"] = json::object();
+  normalise_numbers(d);  // last: the defaults above are numbers too
 }
 
 }  // namespace
