@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds and runs every test: the Release build, then an ASan+UBSan build of the same suite.
+# Builds and runs every test (Release), then the engine tests under ASan + UBSan, then a bounded
+# libFuzzer run of the spec boundary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs="${CCMPD_JOBS:-2}"
@@ -7,12 +8,25 @@ bash scripts/build.sh
 ctest --test-dir build --output-on-failure -j"$jobs" --timeout 900
 
 if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
-  echo "== sanitizer build (ASan + UBSan) =="
+  # The engine under ASan + UBSan: every engine test (unit, verification, regression, stability)
+  # and the bad-spec CLI suite. The service, browser and Slurm integration tests run in the Release
+  # build above (they start servers, browsers and daemons; their C++ is the same code).
+  echo "== sanitizer build (ASan + UBSan): engine tests =="
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCMPD_SANITIZE=ON -DCCMPD_BENCH=OFF >/dev/null
-  cmake --build build-asan -j"$jobs"
-  # Leak checking stays on; the heavy benchmark-sized cases are labelled and skipped here.
-  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 1800 -LE heavy
+  cmake --build build-asan -j"$jobs" --target ccmpd ccmpd_tests ccmpd_stability_tests
+  export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+  # The two engine test programs in parallel (2 cores); each prints its own gtest summary.
+  ./build-asan/tests/ccmpd_tests > build-asan/engine-tests.log 2>&1 & engine=$!
+  ./build-asan/tests/ccmpd_stability_tests > build-asan/stability-tests.log 2>&1 & stability=$!
+  status=0
+  wait "$engine" || status=1
+  wait "$stability" || status=1
+  tail -n 3 build-asan/engine-tests.log build-asan/stability-tests.log
+  if [ "$status" -ne 0 ]; then
+    grep -E "FAILED|ERROR: AddressSanitizer|runtime error" -A 20 build-asan/*-tests.log | head -n 200
+    exit 1
+  fi
+  bash tests/cli/bad_specs.sh build-asan/cli/ccmpd tests/specs/bad
 fi
 
 if [ "${CCMPD_SKIP_FUZZ:-0}" != "1" ] && command -v clang++ >/dev/null; then
