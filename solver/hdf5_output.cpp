@@ -73,10 +73,20 @@ std::map<std::string, std::vector<double>> history_columns(const nlohmann::json&
   return cols;
 }
 
+// The dimension of a result's mesh: coordinate values per node (2: quadrilaterals, 3: hexahedra).
+int mesh_dim(const Result& result) {
+  const std::size_t n = result.node_kind.size();
+  return n > 0 && result.coordinates.size() == 3 * n ? 3 : 2;
+}
+
 }  // namespace
 
 std::string run_xdmf(const Result& result, const std::string& h5) {
-  const std::size_t n = result.node_kind.size(), ncell = result.cells.size() / 4;
+  const int dim = mesh_dim(result);
+  const std::size_t per_cell = dim == 3 ? 8 : 4;
+  const std::size_t n = result.node_kind.size(), ncell = result.cells.size() / per_cell;
+  const char* topology = dim == 3 ? "Hexahedron" : "Quadrilateral";
+  const char* geometry = dim == 3 ? "XYZ" : "XY";
   std::ostringstream x;
   x << "<?xml version=\"1.0\" ?>\n<Xdmf Version=\"3.0\">\n <Domain>\n"
     << "  <Grid Name=\"steps\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
@@ -84,11 +94,11 @@ std::string run_xdmf(const Result& result, const std::string& h5) {
     const std::string g = "/steps/" + step_name(s.step);
     x << "   <Grid Name=\"step " << s.step << "\" GridType=\"Uniform\">\n"
       << "    <Time Value=\"" << s.step << "\"/>\n"
-      << "    <Topology TopologyType=\"Quadrilateral\" NumberOfElements=\"" << ncell << "\">\n"
-      << "     <DataItem Format=\"HDF\" NumberType=\"Int\" Precision=\"8\" Dimensions=\"" << ncell << " 4\">" << h5 << ":/mesh/cells</DataItem>\n"
+      << "    <Topology TopologyType=\"" << topology << "\" NumberOfElements=\"" << ncell << "\">\n"
+      << "     <DataItem Format=\"HDF\" NumberType=\"Int\" Precision=\"8\" Dimensions=\"" << ncell << " " << per_cell << "\">" << h5 << ":/mesh/cells</DataItem>\n"
       << "    </Topology>\n"
-      << "    <Geometry GeometryType=\"XY\">\n"
-      << "     <DataItem Format=\"HDF\" NumberType=\"Float\" Precision=\"8\" Dimensions=\"" << n << " 2\">" << h5 << ":/mesh/coordinates</DataItem>\n"
+      << "    <Geometry GeometryType=\"" << geometry << "\">\n"
+      << "     <DataItem Format=\"HDF\" NumberType=\"Float\" Precision=\"8\" Dimensions=\"" << n << " " << dim << "\">" << h5 << ":/mesh/coordinates</DataItem>\n"
       << "    </Geometry>\n"
       << "    <Attribute Name=\"displacement\" AttributeType=\"Vector\" Center=\"Node\">\n"
       << "     <DataItem Format=\"HDF\" NumberType=\"Float\" Precision=\"8\" Dimensions=\"" << n << " 3\">" << h5 << ":" << g << "/displacement</DataItem>\n"
@@ -144,18 +154,19 @@ Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const
     {
       Id mesh{H5Gcreate2(file.id, "mesh", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
       const auto n = static_cast<hsize_t>(result.node_kind.size());
-      ok = ok && write_doubles(mesh.id, "coordinates", result.coordinates.data(), n, 2);
-      ok = ok && write_longs(mesh.id, "cells", result.cells.data(), result.cells.size() / 4, 4);
+      const auto dim = static_cast<hsize_t>(mesh_dim(result)), per_cell = static_cast<hsize_t>(dim == 3 ? 8 : 4);
+      ok = ok && write_doubles(mesh.id, "coordinates", result.coordinates.data(), n, dim);
+      ok = ok && write_longs(mesh.id, "cells", result.cells.data(), result.cells.size() / per_cell, per_cell);
     }
     {
       Id steps{H5Gcreate2(file.id, "steps", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
       for (const auto& s : result.snapshots) {
         Id g{H5Gcreate2(steps.id, step_name(s.step).c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
         const std::size_t n = s.damage.size();
+        const std::size_t comps = n > 0 && s.displacement.size() == 3 * n ? 3 : 2;  // 2D: padded with u_z = 0
         std::vector<double> u3(3 * n, 0.0), kind(n);
         for (std::size_t p = 0; p < n; ++p) {
-          u3[3 * p] = s.displacement[2 * p];
-          u3[3 * p + 1] = s.displacement[2 * p + 1];
+          for (std::size_t c = 0; c < comps; ++c) u3[3 * p + c] = s.displacement[comps * p + c];
           kind[p] = s.node_kind[p];
         }
         ok = ok && write_doubles(g.id, "displacement", u3.data(), n, 3) && write_doubles(g.id, "damage", s.damage.data(), n, 1) &&

@@ -1,0 +1,227 @@
+// The brokenshire scene on a tiny model (tests/specs/brokenshire_tiny.json: 200 x 50 x 50 mm,
+// dx = 10 mm, m = 2, 20 steps, 3 break events; a few seconds): the 3D HDF5/XDMF run file written by
+// `ccmpd run --out DIR` (cli::write_outputs), read back with the HDF5 C API.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "brokenshire.hpp"
+#include "hdf5_output.hpp"
+#include "output.hpp"
+#include "test_support.hpp"
+
+using namespace ccmpd;
+using ccmpd::testing::load_json;
+using ccmpd::testing::parse_or_fail;
+using ccmpd::testing::run_or_fail;
+
+namespace {
+
+const char* const tiny_spec = "tests/specs/brokenshire_tiny.json";
+
+const Spec& tiny() {
+  static const Spec s = parse_or_fail(load_json(tiny_spec));
+  return s;
+}
+
+const Result& tiny_result() {
+  static const Result r = run_or_fail(tiny());
+  return r;
+}
+
+std::string step_name(int step) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%06d", step);
+  return buf;
+}
+
+std::size_t count_of(const std::string& text, const std::string& what) {
+  std::size_t c = 0;
+  for (auto pos = text.find(what); pos != std::string::npos; pos = text.find(what, pos + 1)) ++c;
+  return c;
+}
+
+struct TempDir {
+  std::filesystem::path path;
+  TempDir() {
+    path = std::filesystem::temp_directory_path() / ("ccmpd-brokenshire-" + std::to_string(::getpid()));
+    std::filesystem::remove_all(path);
+  }
+  ~TempDir() { std::filesystem::remove_all(path); }
+};
+
+}  // namespace
+
+TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
+  const Result& r = tiny_result();
+  const std::size_t n = r.nodes;
+  ASSERT_EQ(r.coordinates.size(), 3 * n);
+  ASSERT_GE(r.snapshots.size(), 3u);
+  ASSERT_GT(r.pd_nodes, 0u) << "the tiny model should seed and switch PD nodes";
+  ASSERT_GT(r.extra["broken_bonds"].get<double>(), 0.0) << "the tiny model should break bonds";
+  TempDir dir;
+  cli::RealDisk disk;
+  auto written = cli::write_outputs(disk, dir.path.string(), r, tiny());
+  ASSERT_TRUE(written.ok()) << format_errors(written.errors());
+  const std::string h5 = (dir.path / "run.h5").string();
+  ASSERT_TRUE(std::filesystem::exists(h5)) << "write_outputs must write run.h5 for a brokenshire run";
+  ASSERT_TRUE(std::filesystem::exists(dir.path / "run.xdmf"));
+
+  // Mesh: n x 3 coordinates equal to the result's, active cells x 8.
+  std::vector<std::size_t> shape;
+  auto xyz = read_hdf5_doubles(h5, "/mesh/coordinates", &shape);
+  ASSERT_TRUE(xyz.ok()) << format_errors(xyz.errors());
+  ASSERT_EQ(shape, (std::vector<std::size_t>{n, 3}));
+  for (std::size_t k = 0; k < 3 * n; ++k) ASSERT_EQ((*xyz)[k], r.coordinates[k]) << "coordinate " << k;
+  const auto& size = r.extra["scene_parameters"]["size"];
+  double zmax = 0.0;
+  for (std::size_t p = 0; p < n; ++p) zmax = std::max(zmax, (*xyz)[3 * p + 2]);
+  EXPECT_DOUBLE_EQ(zmax, size[2].get<double>());
+  auto cells = read_hdf5_doubles(h5, "/mesh/cells", &shape);
+  ASSERT_TRUE(cells.ok()) << format_errors(cells.errors());
+  const auto ncell = r.extra["mesh"]["cells"].get<std::size_t>();
+  ASSERT_EQ(shape, (std::vector<std::size_t>{ncell, 8}));
+  // 20 x 5 x 5 cells less the notch band.
+  EXPECT_LT(ncell, 500u);
+  EXPECT_GT(ncell, 450u);
+  // Hexahedron order (VTK/XDMF): 0-1 along +x, 0-3 along +y, 0-4 along +z, 6 opposite 0, and the
+  // top face (4..7) the bottom face (0..3) lifted.
+  auto X = [&](double id, std::size_t a) { return (*xyz)[3 * static_cast<std::size_t>(id) + a]; };
+  for (std::size_t c = 0; c < ncell; ++c) {
+    const double* v = cells->data() + 8 * c;
+    for (int k = 0; k < 8; ++k) ASSERT_LT(v[k], static_cast<double>(n));
+    const double hx = X(v[1], 0) - X(v[0], 0), hy = X(v[3], 1) - X(v[0], 1), hz = X(v[4], 2) - X(v[0], 2);
+    ASSERT_GT(hx, 0.0) << "cell " << c;
+    ASSERT_GT(hy, 0.0) << "cell " << c;
+    ASSERT_GT(hz, 0.0) << "cell " << c;
+    EXPECT_EQ(X(v[1], 1), X(v[0], 1));
+    EXPECT_EQ(X(v[3], 0), X(v[0], 0));
+    EXPECT_EQ(X(v[2], 0), X(v[1], 0));
+    EXPECT_EQ(X(v[2], 1), X(v[3], 1));
+    for (int k = 0; k < 4; ++k) {
+      EXPECT_EQ(X(v[k + 4], 0), X(v[k], 0));
+      EXPECT_EQ(X(v[k + 4], 1), X(v[k], 1));
+      EXPECT_EQ(X(v[k + 4], 2), X(v[0], 2) + hz);
+    }
+  }
+
+  // Snapshots: displacement n x 3 as computed (u_z included), damage in [0, 1], node types that
+  // count the step's PD nodes, D2 per node.
+  std::map<int, double> pd_at;
+  for (const auto& h : r.history) pd_at[h["step"].get<int>()] = h["pd_nodes"].get<double>();
+  for (const auto& s : r.snapshots) {
+    const std::string g = "/steps/" + step_name(s.step);
+    auto u = read_hdf5_doubles(h5, g + "/displacement", &shape);
+    ASSERT_TRUE(u.ok()) << format_errors(u.errors());
+    ASSERT_EQ(shape, (std::vector<std::size_t>{n, 3}));
+    double uz_max = 0.0;
+    for (std::size_t k = 0; k < 3 * n; ++k) ASSERT_EQ((*u)[k], s.displacement[k]);
+    for (std::size_t p = 0; p < n; ++p) uz_max = std::max(uz_max, std::fabs((*u)[3 * p + 2]));
+    EXPECT_NEAR(uz_max, s.load, 1e-12 * s.load) << "u_z of corner A is the load";
+    auto dmg = read_hdf5_doubles(h5, g + "/damage", &shape);
+    ASSERT_TRUE(dmg.ok());
+    ASSERT_EQ(shape, (std::vector<std::size_t>{n}));
+    for (double d : *dmg) {
+      ASSERT_GE(d, 0.0);
+      ASSERT_LE(d, 1.0);
+    }
+    auto kind = read_hdf5_doubles(h5, g + "/node_type", &shape);
+    ASSERT_TRUE(kind.ok());
+    ASSERT_EQ(shape, (std::vector<std::size_t>{n}));
+    std::size_t pd = 0;
+    for (std::size_t p = 0; p < n; ++p) {
+      ASSERT_TRUE((*kind)[p] == 0.0 || (*kind)[p] == 1.0);
+      pd += (*kind)[p] == 1.0 ? 1 : 0;
+    }
+    EXPECT_EQ(static_cast<double>(pd), pd_at.at(s.step)) << "step " << s.step;
+    auto d2 = read_hdf5_doubles(h5, g + "/D2", &shape);
+    ASSERT_TRUE(d2.ok());
+    ASSERT_EQ(shape, (std::vector<std::size_t>{n}));
+  }
+  // The last snapshot is the last step: its node types are the result's.
+  auto last_kind = read_hdf5_doubles(h5, "/steps/" + step_name(r.snapshots.back().step) + "/node_type");
+  ASSERT_TRUE(last_kind.ok());
+  std::size_t pd_last = 0, damaged = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    EXPECT_EQ((*last_kind)[p], static_cast<double>(r.node_kind[p]));
+    pd_last += r.node_kind[p] == 1 ? 1 : 0;
+  }
+  EXPECT_EQ(pd_last, r.pd_nodes);
+  auto last_damage = read_hdf5_doubles(h5, "/steps/" + step_name(r.snapshots.back().step) + "/damage");
+  ASSERT_TRUE(last_damage.ok());
+  for (double d : *last_damage) damaged += d > 0.0 ? 1 : 0;
+  EXPECT_GT(damaged, 0u);
+  // History datasets: one entry per step.
+  auto er = read_hdf5_doubles(h5, "/history/e_r_scheme1", &shape);
+  ASSERT_TRUE(er.ok());
+  EXPECT_EQ(shape, (std::vector<std::size_t>{r.history.size()}));
+
+  // XDMF: hexahedra, XYZ, the right dimensions, one grid per snapshot.
+  std::ifstream in(dir.path / "run.xdmf");
+  std::stringstream buf;
+  buf << in.rdbuf();
+  const std::string x = buf.str();
+  const std::size_t ns = r.snapshots.size();
+  EXPECT_EQ(count_of(x, "TopologyType=\"Hexahedron\" NumberOfElements=\"" + std::to_string(ncell) + "\""), ns);
+  EXPECT_EQ(count_of(x, "GeometryType=\"XYZ\""), ns);
+  EXPECT_EQ(count_of(x, "Dimensions=\"" + std::to_string(ncell) + " 8\""), ns);
+  EXPECT_EQ(count_of(x, "Dimensions=\"" + std::to_string(n) + " 3\""), 2 * ns);  // coordinates, displacement
+  EXPECT_EQ(count_of(x, "Quadrilateral"), 0u);
+  EXPECT_EQ(count_of(x, "GeometryType=\"XY\""), 0u);
+  EXPECT_EQ(count_of(x, "<Time Value="), ns);
+  std::printf("brokenshire tiny: %zu nodes, %zu cells, %zu snapshots, %zu PD nodes, %g broken bonds, %.2f s\n", n, ncell, ns, r.pd_nodes,
+              r.extra["broken_bonds"].get<double>(), r.timings.total_s);
+}
+
+TEST(BrokenshireOutput, TwoDimensionalResultKeepsQuadrilaterals) {
+  // The writer picks the dimension from the result: a 2D result (2 coordinates per node) keeps
+  // n x 2 coordinates, 4-node cells and the displacement padded with u_z = 0.
+  Result r;
+  r.node_kind = {0, 0, 1, 1, 0, 1};
+  r.coordinates = {0, 0, 1, 0, 2, 0, 0, 1, 1, 1, 2, 1};
+  r.cells = {0, 1, 4, 3, 1, 2, 5, 4};
+  FieldSnapshot s;
+  s.step = 3;
+  s.load = 0.5;
+  s.displacement = {0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2};
+  s.damage = {0, 0, 0.5, 0.25, 0, 1};
+  s.d2 = {1, 2, 3, 4, 5, 6};
+  s.node_kind = r.node_kind;
+  r.snapshots.push_back(s);
+  r.history = nlohmann::json::array({{{"step", 3}, {"load", 0.5}}});
+  TempDir dir;
+  std::filesystem::create_directories(dir.path);
+  auto ok = write_run_hdf5(dir.path.string(), r, tiny());
+  ASSERT_TRUE(ok.ok()) << format_errors(ok.errors());
+  const std::string h5 = (dir.path / "run.h5").string();
+  std::vector<std::size_t> shape;
+  auto xy = read_hdf5_doubles(h5, "/mesh/coordinates", &shape);
+  ASSERT_TRUE(xy.ok());
+  EXPECT_EQ(shape, (std::vector<std::size_t>{6, 2}));
+  EXPECT_EQ(*xy, r.coordinates);
+  auto cells = read_hdf5_doubles(h5, "/mesh/cells", &shape);
+  ASSERT_TRUE(cells.ok());
+  EXPECT_EQ(shape, (std::vector<std::size_t>{2, 4}));
+  EXPECT_EQ((*cells)[6], 5.0);
+  auto u = read_hdf5_doubles(h5, "/steps/000003/displacement", &shape);
+  ASSERT_TRUE(u.ok());
+  EXPECT_EQ(shape, (std::vector<std::size_t>{6, 3}));
+  EXPECT_EQ((*u)[3 * 4 + 0], 0.9);
+  EXPECT_EQ((*u)[3 * 4 + 1], 1.0);
+  EXPECT_EQ((*u)[3 * 4 + 2], 0.0);
+  auto d2 = read_hdf5_doubles(h5, "/steps/000003/D2", &shape);
+  ASSERT_TRUE(d2.ok());
+  EXPECT_EQ(*d2, s.d2);
+  const std::string x = run_xdmf(r, "run.h5");
+  EXPECT_EQ(count_of(x, "TopologyType=\"Quadrilateral\" NumberOfElements=\"2\""), 1u);
+  EXPECT_EQ(count_of(x, "GeometryType=\"XY\""), 1u);
+  EXPECT_EQ(count_of(x, "Dimensions=\"2 4\""), 1u);
+  EXPECT_EQ(count_of(x, "Dimensions=\"6 2\""), 1u);
+  EXPECT_EQ(count_of(x, "Hexahedron"), 0u);
+}
