@@ -13,6 +13,7 @@
 #include "constraints.hpp"
 #include "hex8_element.hpp"
 #include "mesh3d.hpp"
+#include "pddo.hpp"
 #include "sparse_solver.hpp"
 
 namespace ccmpd::brokenshire {
@@ -520,7 +521,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       snap.displacement.resize(3 * n);
       for (std::size_t k = 0; k < 3 * n; ++k) snap.displacement[k] = lam * s1.u[k];
       snap.damage = model.damage();
-      snap.d2.assign(n, 0.0);  // D^2(u) (90) is a 2D output (issue 4); not computed in 3D
+      snap.d2 = pddo::d2_indicator_3d(model, snap.displacement);  // D^2(u), (90) in 3D, alive bonds (0 outside the core)
       snap.node_kind.resize(n);
       for (std::size_t p = 0; p < n; ++p) snap.node_kind[p] = static_cast<int>(model.kind[p]);
       r.snapshots.push_back(std::move(snap));

@@ -60,6 +60,7 @@ struct TempDir {
 
 TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
   const Result& r = tiny_result();
+  const auto P = brokenshire::params_from_spec(tiny());
   const std::size_t n = r.nodes;
   ASSERT_EQ(r.coordinates.size(), 3 * n);
   ASSERT_GE(r.snapshots.size(), 3u);
@@ -111,6 +112,12 @@ TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
     }
   }
 
+  std::vector<std::uint8_t> used(n, 0);
+  for (double id : *cells) used[static_cast<std::size_t>(id)] = 1;
+  std::size_t in_cells = 0;
+  for (auto v : used) in_cells += v;
+  EXPECT_LT(in_cells, n) << "the notch band leaves nodes without a cell";
+
   // Snapshots: displacement n x 3 as computed (u_z included), damage in [0, 1], node types that
   // count the step's PD nodes, D2 per node.
   std::map<int, double> pd_at;
@@ -143,6 +150,35 @@ TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
     auto d2 = read_hdf5_doubles(h5, g + "/D2", &shape);
     ASSERT_TRUE(d2.ok());
     ASSERT_EQ(shape, (std::vector<std::size_t>{n}));
+    EXPECT_EQ(*d2, s.d2);
+    // D2 (90, in 3D) of the snapshot: positive at every active node (the whole prism is core here),
+    // largest next to the notch tip or a loaded/supported corner (paper fig. 16).
+    std::size_t positive = 0, argmax = 0;
+    for (std::size_t p = 0; p < n; ++p) {
+      positive += s.d2[p] > 0.0 ? 1 : 0;
+      if (s.d2[p] > s.d2[argmax]) argmax = p;
+    }
+    const std::array<double, 3> xm{r.coordinates[3 * argmax], r.coordinates[3 * argmax + 1], r.coordinates[3 * argmax + 2]};
+    double corner_dist = 1e300;
+    for (const char* c : {"A", "B", "C", "D"}) {
+      const auto& xc = r.extra["support_nodes"][c];
+      double d = 0.0;
+      for (std::size_t a = 0; a < 3; ++a) d += (xm[a] - xc[a].get<double>()) * (xm[a] - xc[a].get<double>());
+      corner_dist = std::min(corner_dist, std::sqrt(d));
+    }
+    // Active nodes with D2 = 0 are those whose moment matrix is singular: families cut by the notch
+    // at a side face (one-sided in two directions with m = 2); at most a handful, all at the notch.
+    EXPECT_LE(positive, in_cells);
+    EXPECT_GE(positive + 10, in_cells) << "step " << s.step;
+    for (std::size_t p = 0; p < n; ++p)
+      if (used[p] != 0 && s.d2[p] == 0.0) {
+        const std::array<double, 3> xp{r.coordinates[3 * p], r.coordinates[3 * p + 1], r.coordinates[3 * p + 2]};
+        EXPECT_LE(std::fabs(brokenshire::notch_distance(P, xp)), P.delta) << "node " << p;
+        EXPECT_GE(xp[2], P.size[2] - P.notch_depth - P.delta) << "node " << p;
+      }
+    EXPECT_LE(corner_dist, P.delta * (1 + 1e-9)) << "step " << s.step << ": the point supports dominate D2";
+    std::printf("step %d: D2 > 0 at %zu of %zu nodes, max %.4g at (%.3f, %.3f, %.3f): %.4f m from the notch tip, %.4f m from a corner\n",
+                s.step, positive, n, s.d2[argmax], xm[0], xm[1], xm[2], brokenshire::distance_to_notch_tip(P, xm), corner_dist);
   }
   // The last snapshot is the last step: its node types are the result's.
   auto last_kind = read_hdf5_doubles(h5, "/steps/" + step_name(r.snapshots.back().step) + "/node_type");
