@@ -3,6 +3,8 @@
 // `ccmpd run --out DIR` (cli::write_outputs), read back with the HDF5 C API.
 #include <unistd.h>
 
+#include <Eigen/Core>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -260,4 +262,116 @@ TEST(BrokenshireOutput, TwoDimensionalResultKeepsQuadrilaterals) {
   EXPECT_EQ(count_of(x, "Dimensions=\"2 4\""), 1u);
   EXPECT_EQ(count_of(x, "Dimensions=\"6 2\""), 1u);
   EXPECT_EQ(count_of(x, "Hexahedron"), 0u);
+}
+
+namespace {
+
+// Eigen's sparse matrix-vector product runs on OpenMP threads above 20000 non-zeros; on a loaded
+// 2-core machine every BiCGSTAB iteration then waits for a descheduled thread (measured: the
+// Jacobi case below took 25 s with 2 threads next to a running benchmark, 0.47 s with one). The
+// BiCGSTAB tests run on one Eigen thread; the numbers do not depend on it.
+struct OneEigenThread {
+  int previous = Eigen::nbThreads();
+  OneEigenThread() { Eigen::setNbThreads(1); }
+  ~OneEigenThread() { Eigen::setNbThreads(previous); }
+};
+
+// The tiny spec with solver.type = "bicgstab" and the given preconditioner ("" = direct), and
+// fracture.max_events when given (> 0).
+Result tiny_variant(const std::string& preconditioner, double tolerance, int max_events = 0) {
+  auto doc = load_json(tiny_spec);
+  if (!preconditioner.empty()) doc["solver"] = {{"type", "bicgstab"}, {"preconditioner", preconditioner}, {"tolerance", tolerance}};
+  if (max_events > 0) doc["fracture"]["max_events"] = max_events;
+  return run_or_fail(parse_or_fail(doc));
+}
+
+// BiCGSTAB against UMFPACK on the same model: the same load path (seeding, breaks, switching),
+// reactions and displacements equal to a bound set by the solver tolerance. The BiCGSTAB stop
+// is ||K x - b|| <= tol ||b||, so the relative error of x (and of F = K x at the supports) is at
+// most cond(K) tol; the bound 1e4 tol (1e-6 at tol = 1e-10) leaves room for cond(K) ~ 1e4 of the
+// coupled operator at this size; measured 6.9e-9 (Jacobi) and 2.6e-10 (ILUT).
+void expect_matches_direct(const Result& it, const Result& d, const char* name) {
+  const double tol = 1e-10, bound = 1e4 * tol;
+  ASSERT_EQ(it.history.size(), d.history.size()) << name;
+  double worst_F = 0.0, worst_er_pure = 0.0;
+  long long iterations = 0;
+  for (std::size_t k = 0; k < d.history.size(); ++k) {
+    const auto &a = d.history[k], &b = it.history[k];
+    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << name << ", step " << a["step"];
+    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << name << ", step " << a["step"];
+    ASSERT_EQ(a["pd_nodes_scheme2"], b["pd_nodes_scheme2"]) << name << ", step " << a["step"];
+    for (const char* f : {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"})
+      worst_F = std::max(worst_F, std::fabs(a[f].get<double>() - b[f].get<double>()) / std::fabs(a[f].get<double>()));
+    // e_r of the coupled steps agrees to the same bound (relative); of the pure-FEM steps it is
+    // the solver's residual, not the direct solver's rounding (1e-13).
+    if (a["pd_nodes"].get<double>() > 0) {
+      EXPECT_NEAR(b["e_r"]["scheme1"].get<double>(), a["e_r"]["scheme1"].get<double>(), bound * a["e_r"]["scheme1"].get<double>());
+    } else {
+      worst_er_pure = std::max(worst_er_pure, b["e_r"]["scheme1"].get<double>());
+    }
+    // Reported per step: the iterations and the recomputed residual of the last solve.
+    ASSERT_TRUE(b.contains("iterations")) << name;
+    EXPECT_FALSE(a.contains("iterations")) << "the direct run reports no iterations";
+    const double res = b["residual"].get<double>();
+    EXPECT_GT(res, 0.0);
+    EXPECT_LE(res, 10.0 * tol) << name << ", step " << a["step"];
+    if (b["solves"].get<double>() > 0) {
+      EXPECT_GT(b["iterations"].get<double>(), 0.0) << name << ", step " << a["step"];
+      iterations += b["iterations"].get<long long>();
+    }
+  }
+  EXPECT_LT(worst_F, bound) << name;
+  EXPECT_LT(worst_er_pure, 100.0 * tol) << name;
+  // Final node reactions and the last snapshot's displacement, relative to their largest entry.
+  double Fmax = 0.0, dF = 0.0, umax = 0.0, du = 0.0;
+  for (std::size_t k = 0; k < d.reactions.size(); ++k) {
+    Fmax = std::max(Fmax, std::fabs(d.reactions[k]));
+    dF = std::max(dF, std::fabs(d.reactions[k] - it.reactions[k]));
+  }
+  const auto &sd = d.snapshots.back().displacement, &si = it.snapshots.back().displacement;
+  ASSERT_EQ(sd.size(), si.size());
+  for (std::size_t k = 0; k < sd.size(); ++k) {
+    umax = std::max(umax, std::fabs(sd[k]));
+    du = std::max(du, std::fabs(sd[k] - si[k]));
+  }
+  EXPECT_LT(dF / Fmax, bound) << name;
+  EXPECT_LT(du / umax, bound) << name;
+  const auto& s = it.extra["solver"];
+  EXPECT_EQ(s["factorizations"].get<int>(), 0);
+  EXPECT_EQ(s["solves"], d.extra["solver"]["solves"]);
+  EXPECT_GE(s["iterations"].get<long long>(), iterations);  // the history holds the last solve of each step
+  EXPECT_LE(s["worst_residual"].get<double>(), 10.0 * tol);
+  std::printf("brokenshire tiny, BiCGSTAB + %s: %s solves, %s iterations, worst residual %.2e, max |dF|/|F| %.2e (corner), %.2e (nodes), "
+              "max |du|/|u| %.2e, pure-FEM e_r %.2e, %.2f s (direct %.2f s)\n",
+              name, s["solves"].dump().c_str(), s["iterations"].dump().c_str(), s["worst_residual"].get<double>(), worst_F, dF / Fmax,
+              du / umax, worst_er_pure, it.timings.total_s, d.timings.total_s);
+}
+
+}  // namespace
+
+TEST(BrokenshireBicgstab, JacobiMatchesDirectToTheTolerance) {
+  // Jacobi needs ~300 iterations a solve here: one break event (6 solves) keeps the test short.
+  const OneEigenThread one;
+  const Result d = tiny_variant("", 0.0, 1), it = tiny_variant("jacobi", 1e-10, 1);
+  ASSERT_GT(d.extra["broken_bonds"].get<double>(), 0.0);
+  expect_matches_direct(it, d, "Jacobi");
+}
+
+TEST(BrokenshireBicgstab, IlutMatchesDirectToTheTolerance) {
+  const OneEigenThread one;
+  expect_matches_direct(tiny_variant("ilut", 1e-10), tiny_result(), "ILUT");
+}
+
+TEST(BrokenshireBicgstab, LooseToleranceIsVisible) {
+  // The comparison above is not vacuous: at tolerance 1e-4 the same run differs from the direct
+  // one by far more than 1e-6 (or breaks other bonds).
+  const OneEigenThread one;
+  const Result it = tiny_variant("jacobi", 1e-4, 1), d = tiny_variant("", 0.0, 1);
+  double worst = 0.0;
+  const std::size_t steps = std::min(it.history.size(), d.history.size());
+  for (std::size_t k = 0; k < steps; ++k)
+    worst = std::max(worst, std::fabs(it.history[k]["F_A"].get<double>() - d.history[k]["F_A"].get<double>()) /
+                                std::fabs(d.history[k]["F_A"].get<double>()));
+  EXPECT_GT(worst, 1e-6);
+  std::printf("brokenshire tiny, BiCGSTAB + Jacobi at tolerance 1e-4: max |dF_A|/|F_A| %.2e\n", worst);
 }
