@@ -7,6 +7,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "brokenshire.hpp"
 #include "commands.hpp"
 #include "nightly_commands.hpp"
 #include "output.hpp"
@@ -64,8 +65,16 @@ Outcome<Spec> load_spec(const std::string& path) {
 int cmd_validate(const std::string& path) {
   auto spec = load_spec(path);
   if (!spec) return report_errors(spec.errors(), "invalid spec " + path);
-  std::fprintf(stderr, "ccmpd: %s is a valid %s spec (horizon %.6g, m %.6g, sha256 %s)\n", path.c_str(),
-               spec->scene.c_str(), spec->horizon, spec->m, spec_hash(*spec).c_str());
+  // The discretisation the run will use: brokenshire refines grid.dx by grid.resolution first.
+  double horizon = spec->horizon, m = spec->m, dx = spec->dx;
+  if (spec->scene == "brokenshire") {
+    const auto d = brokenshire::resolved_discretisation(*spec);
+    horizon = d.horizon;
+    m = d.m;
+    dx = d.dx;
+  }
+  std::fprintf(stderr, "ccmpd: %s is a valid %s spec (horizon %.6g, m %.6g, dx %.6g, sha256 %s)\n", path.c_str(), spec->scene.c_str(),
+               horizon, m, dx, spec_hash(*spec).c_str());
   return exit_ok;
 }
 

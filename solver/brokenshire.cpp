@@ -44,9 +44,9 @@ Params params_from_spec(const Spec& spec) {
   const json& d = spec.doc;
   for (std::size_t a = 0; a < 3; ++a) p.size[a] = spec.size.size() == 3 ? spec.size[a] : 0.1;
   const double L = p.size[0], W = p.size[1], H = p.size[2];
-  const double resolution = d["grid"].value("resolution", 1.0);
-  p.dx = spec.dx / resolution;
-  p.delta = d.contains("m") ? d["m"].get<double>() * p.dx : spec.horizon;
+  const auto disc = resolved_discretisation(spec);
+  p.dx = disc.dx;
+  p.delta = disc.horizon;
   const json& mesh = object_or_empty(d, "mesh");
   p.core_min = vec3(mesh, "core_min", {std::max(0.0, 0.5 * L - W), 0.0, 0.0});
   p.core_max = vec3(mesh, "core_max", {std::min(L, 0.5 * L + W), W, H});
@@ -89,6 +89,16 @@ Params params_from_spec(const Spec& spec) {
   steps.insert(p.steps);
   p.snapshot_steps.assign(steps.begin(), steps.end());
   return p;
+}
+
+Discretisation resolved_discretisation(const Spec& spec) {
+  const json& d = spec.doc;
+  const double resolution = d.contains("grid") ? d["grid"].value("resolution", 1.0) : 1.0;
+  Discretisation r;
+  r.dx = spec.dx / resolution;
+  r.horizon = d.contains("m") ? d["m"].get<double>() * r.dx : spec.horizon;
+  r.m = r.horizon / r.dx;
+  return r;
 }
 
 std::array<double, 3> notch_normal(const Params& p) {

@@ -51,6 +51,14 @@ struct Params {
 
 Params params_from_spec(const Spec& spec);
 
+/// The discretisation `run` uses (what `ccmpd validate` prints): dx = grid.dx / grid.resolution,
+/// delta = m dx (m given) or the horizon as given, m = delta / dx. Spec::horizon and Spec::m are
+/// the common values before the resolution factor.
+struct Discretisation {
+  double dx = 0.0, horizon = 0.0, m = 0.0;
+};
+Discretisation resolved_discretisation(const Spec& spec);
+
 /// The notch mid-plane's unit normal n = (sin a, cos a, 0) and signed distance n . (x - c).
 std::array<double, 3> notch_normal(const Params& p);
 double notch_distance(const Params& p, const std::array<double, 3>& x);

@@ -375,3 +375,36 @@ TEST(BrokenshireBicgstab, LooseToleranceIsVisible) {
   EXPECT_GT(worst, 1e-6);
   std::printf("brokenshire tiny, BiCGSTAB + Jacobi at tolerance 1e-4: max |dF_A|/|F_A| %.2e\n", worst);
 }
+
+TEST(BrokenshireDiscretisation, ResolutionIsAppliedBeforeTheHorizon) {
+  // jobs/brokenshire/coarse.json: grid.dx 2.5 mm, resolution 0.25, m = 3: the run uses dx = 10 mm
+  // and delta = 30 mm (the common Spec::horizon, 7.5 mm, is before the resolution factor).
+  const Spec coarse = parse_or_fail(load_json("jobs/brokenshire/coarse.json"));
+  EXPECT_DOUBLE_EQ(coarse.horizon, 0.0075);
+  const auto d = brokenshire::resolved_discretisation(coarse);
+  EXPECT_DOUBLE_EQ(d.dx, 0.01);
+  EXPECT_DOUBLE_EQ(d.horizon, 0.03);
+  EXPECT_DOUBLE_EQ(d.m, 3.0);
+  // horizon given: kept, m follows the refined dx.
+  auto doc = load_json("jobs/brokenshire/coarse.json");
+  doc.erase("m");
+  doc["horizon"] = 0.02;
+  const auto h = brokenshire::resolved_discretisation(parse_or_fail(doc));
+  EXPECT_DOUBLE_EQ(h.dx, 0.01);
+  EXPECT_DOUBLE_EQ(h.horizon, 0.02);
+  EXPECT_DOUBLE_EQ(h.m, 2.0);
+  // What validate prints is what the run uses: the tiny model at grid.dx 20 mm, resolution 2.
+  auto tiny_doc = load_json(tiny_spec);
+  tiny_doc["grid"]["dx"] = 0.02;
+  tiny_doc["grid"]["resolution"] = 2;
+  tiny_doc["loading"]["steps"] = 2;  // pure FEM, one solve
+  const Spec s = parse_or_fail(tiny_doc);
+  const auto t = brokenshire::resolved_discretisation(s);
+  EXPECT_DOUBLE_EQ(t.dx, 0.01);
+  EXPECT_DOUBLE_EQ(t.horizon, 0.02);
+  const Result r = run_or_fail(s);
+  EXPECT_DOUBLE_EQ(r.dx, t.dx);
+  EXPECT_DOUBLE_EQ(r.horizon, t.horizon);
+  EXPECT_DOUBLE_EQ(r.m, t.m);
+  EXPECT_EQ(r.nodes, tiny_result().nodes);  // the same 21 x 6 x 6 mesh as at dx = 10 mm directly
+}
