@@ -12,6 +12,7 @@ add_library(ccmpd_solver STATIC
   partial_area.cpp
   plate2d.cpp
   sparse_solver.cpp
+  woodbury.cpp
   constraints.cpp
   state_based.cpp
   pddo.cpp

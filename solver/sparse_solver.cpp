@@ -49,6 +49,7 @@ Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
   control[UMFPACK_IRSTEP] = 0;
   if (options_.metis_ordering) control[UMFPACK_ORDERING] = UMFPACK_ORDERING_METIS;
   if (numeric_ != nullptr) umfpack_dl_free_numeric(&numeric_);
+  Lp_.clear(); Up_.clear(); Li_.clear(); Ui_.clear(); Lx_.clear(); Ux_.clear();  // block-solve copies are stale
   stats_.reused_symbolic = same;
   stats_.analyse_s = 0.0;
   if (!same) {
@@ -137,7 +138,79 @@ Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
   return x;
 }
 
-bool SparseLU::precondition(const double* v, double* z) const {
+Outcome<bool> SparseLU::extract_factors() {
+  long lnz = 0, unz = 0, nrow = 0, ncol = 0, nz_udiag = 0;
+  if (umfpack_dl_get_lunz(&lnz, &unz, &nrow, &ncol, &nz_udiag, numeric_) != UMFPACK_OK || nrow != ncol)
+    return Error{"", "UMFPACK get_lunz failed", ErrorKind::internal};
+  const auto n = static_cast<std::size_t>(nrow);
+  std::vector<long> Lj(static_cast<std::size_t>(lnz)), Ui(static_cast<std::size_t>(unz));
+  Lp_.resize(n + 1);
+  Up_.resize(n + 1);
+  Lx_.resize(static_cast<std::size_t>(lnz));
+  Ux_.resize(static_cast<std::size_t>(unz));
+  P_.resize(n);
+  Q_.resize(n);
+  row_scale_.resize(n);
+  long do_recip = 0;
+  const long st = umfpack_dl_get_numeric(Lp_.data(), Lj.data(), Lx_.data(), Up_.data(), Ui.data(), Ux_.data(), P_.data(), Q_.data(),
+                                         nullptr, &do_recip, row_scale_.data(), numeric_);
+  if (st != UMFPACK_OK) return Error{"", "UMFPACK get_numeric failed: " + umfpack_status(st), ErrorKind::numerical};
+  if (do_recip == 0)
+    for (double& s : row_scale_) s = 1.0 / s;
+  for (std::size_t k = 0; k < n; ++k)  // the block solves take the diagonal as the last entry
+    if (Up_[k + 1] <= Up_[k] || Ui[static_cast<std::size_t>(Up_[k + 1] - 1)] != static_cast<long>(k) || Lp_[k + 1] <= Lp_[k] ||
+        Lj[static_cast<std::size_t>(Lp_[k + 1] - 1)] != static_cast<long>(k)) {
+      Lp_.clear();
+      return Error{"", "the LU factors have a zero pivot (singular matrix)", ErrorKind::numerical};
+    }
+  Li_.assign(Lj.begin(), Lj.end());  // n < 2^31: 32-bit indices halve the index memory
+  Ui_.assign(Ui.begin(), Ui.end());
+  return true;
+}
+
+Outcome<bool> SparseLU::apply_inverse_block(double* X, std::size_t ld, std::size_t m) {
+  if (numeric_ == nullptr) return Error{"", "apply_inverse_block before factorize", ErrorKind::internal};
+  if (m == 0) return true;
+  if (Lp_.empty())
+    if (auto e = extract_factors(); !e) return e.errors();
+  const std::size_t n = P_.size();
+  std::vector<double> T(n * m);
+  // T = Q^T X (row k of T = row Q[k] of X).
+  for (std::size_t k = 0; k < n; ++k) std::copy_n(X + static_cast<std::size_t>(Q_[k]) * ld, m, T.data() + k * m);
+  // U^T z = T, forward: U by columns is U^T by rows, its diagonal last.
+  for (std::size_t k = 0; k < n; ++k) {
+    double* Tk = T.data() + k * m;
+    const long b = Up_[k], e = Up_[k + 1];
+    for (long t = b; t + 1 < e; ++t) {
+      const double u = Ux_[static_cast<std::size_t>(t)];
+      const double* Ti = T.data() + static_cast<std::size_t>(Ui_[static_cast<std::size_t>(t)]) * m;
+      for (std::size_t c = 0; c < m; ++c) Tk[c] -= u * Ti[c];
+    }
+    const double d = 1.0 / Ux_[static_cast<std::size_t>(e - 1)];
+    for (std::size_t c = 0; c < m; ++c) Tk[c] *= d;
+  }
+  // L^T w = z, backward: L by rows is L^T by columns, unit diagonal last.
+  for (std::size_t j = n; j-- > 0;) {
+    const double* Tj = T.data() + j * m;
+    const long b = Lp_[j], e = Lp_[j + 1];
+    for (long t = b; t + 1 < e; ++t) {
+      const double l = Lx_[static_cast<std::size_t>(t)];
+      double* Tk = T.data() + static_cast<std::size_t>(Li_[static_cast<std::size_t>(t)]) * m;
+      for (std::size_t c = 0; c < m; ++c) Tk[c] -= l * Tj[c];
+    }
+  }
+  // X = R P^T w (row P[k] of X = s[P[k]] row k of T).
+  for (std::size_t k = 0; k < n; ++k) {
+    const auto i = static_cast<std::size_t>(P_[k]);
+    const double s = row_scale_[i];
+    double* Xi = X + i * ld;
+    const double* Tk = T.data() + k * m;
+    for (std::size_t c = 0; c < m; ++c) Xi[c] = s * Tk[c];
+  }
+  return true;
+}
+
+bool SparseLU::apply_inverse(const double* v, double* z) const {
   double control[UMFPACK_CONTROL], info[UMFPACK_INFO];
   umfpack_dl_defaults(control);
   control[UMFPACK_IRSTEP] = 0;
@@ -169,7 +242,7 @@ Outcome<std::vector<double>> SparseLU::solve_nearby(const CsrMatrix& K, const st
   int k = 0;
   bool converged = false;
   for (; k < m; ++k) {
-    if (!precondition(V[static_cast<std::size_t>(k)].data(), z.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
+    if (!apply_inverse(V[static_cast<std::size_t>(k)].data(), z.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
     w = K * z;
     for (int i = 0; i <= k; ++i) {  // modified Gram-Schmidt
       H(i, k) = w.dot(V[static_cast<std::size_t>(i)]);
@@ -197,7 +270,7 @@ Outcome<std::vector<double>> SparseLU::solve_nearby(const CsrMatrix& K, const st
   Vec y = H.topLeftCorner(k, k).triangularView<Eigen::Upper>().solve(g.head(k));
   Vec vy = Vec::Zero(n);
   for (int i = 0; i < k; ++i) vy += y[i] * V[static_cast<std::size_t>(i)];
-  if (!precondition(vy.data(), x.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
+  if (!apply_inverse(vy.data(), x.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
   stats_.residual = relative_residual(K, x, b);
   stats_.solve_s = since(t0);
   stats_.refinements = 0;

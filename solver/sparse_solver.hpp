@@ -52,6 +52,18 @@ class SparseLU {
                                             int& iterations);
 
   bool factorized() const { return numeric_ != nullptr; }
+
+  /// z = K0^-1 v with the factors alone (no residual check, no refinement); false on failure.
+  bool apply_inverse(const double* v, double* z) const;
+
+  /// X = K0^-1 X for m right-hand sides at once: X has n rows of leading dimension ld (row-major),
+  /// columns 0..m-1 used. The factors are copied out of UMFPACK (umfpack_dl_get_numeric, about 12
+  /// bytes per factor entry) on first use after a factorization; then one pass over L and U serves
+  /// all m columns: K^T = R^-1 P^T L U Q^T (UMFPACK's P R A Q = L U of A = K^T), so
+  /// K^-1 = R P^T L^-T U^-T Q^T.
+  Outcome<bool> apply_inverse_block(double* X, std::size_t ld, std::size_t m);
+  /// Entries of L + U (0 before the first block solve after a factorization).
+  std::size_t factor_entries() const { return Li_.size() + Ui_.size(); }
   const SolveStats& stats() const { return stats_; }
 
  private:
@@ -59,7 +71,12 @@ class SparseLU {
   const CsrMatrix* K_ = nullptr;
   std::vector<long> Ap_, Ai_;  // the pattern (CSR of K = CSC of K^T), 64-bit
   std::vector<double> Ax_;     // the values that were factorized
-  bool precondition(const double* v, double* z) const;  // z = K0^-1 v
+  // Factors for block solves (apply_inverse_block), extracted lazily: L by rows, U by columns,
+  // the diagonal last in each; permutations; row scale s (multiply row i of K^T by s[i]).
+  std::vector<long> Lp_, Up_, P_, Q_;
+  std::vector<int> Li_, Ui_;
+  std::vector<double> Lx_, Ux_, row_scale_;
+  Outcome<bool> extract_factors();
   void* symbolic_ = nullptr;
   void* numeric_ = nullptr;
   SolveStats stats_;

@@ -233,25 +233,25 @@ double node_energy_density(const Model& m, const std::vector<double>& u, std::si
   return energy_density(m.kappa, m.mu, m.mvol[p], theta, dev);
 }
 
+void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row) {
+  row.clear();
+  visit_row(m, p, [&](std::size_t q, double b00, double b01, double b10, double b11) { row.push_back({q, {b00, b01, b10, b11}}); });
+  std::sort(row.begin(), row.end(), [](const RowBlock& a, const RowBlock& b) { return a.q < b.q; });
+  std::size_t out = 0;
+  for (std::size_t k = 0; k < row.size(); ++k) {
+    if (out > 0 && row[out - 1].q == row[k].q) {
+      for (int t = 0; t < 4; ++t) row[out - 1].b[t] += row[k].b[t];
+    } else {
+      row[out++] = row[k];
+    }
+  }
+  row.resize(out);
+}
+
 CsrMatrix assemble(const Model& m) {
   const std::size_t n = m.nodes();
-  struct Entry { std::size_t q; double b[4]; };
-  auto gather = [&](std::size_t p, std::vector<Entry>& row) {
-    row.clear();
-    visit_row(m, p, [&](std::size_t q, double b00, double b01, double b10, double b11) {
-      row.push_back({q, {b00, b01, b10, b11}});
-    });
-    std::sort(row.begin(), row.end(), [](const Entry& a, const Entry& b) { return a.q < b.q; });
-    std::size_t out = 0;
-    for (std::size_t k = 0; k < row.size(); ++k) {
-      if (out > 0 && row[out - 1].q == row[k].q) {
-        for (int t = 0; t < 4; ++t) row[out - 1].b[t] += row[k].b[t];
-      } else {
-        row[out++] = row[k];
-      }
-    }
-    row.resize(out);
-  };
+  using Entry = RowBlock;
+  auto gather = [&](std::size_t p, std::vector<Entry>& row) { assemble_row(m, p, row); };
   // Rows are gathered once into per-node buffers (PD rows are few), then written in place.
   std::vector<std::vector<Entry>> rows(n);
 #pragma omp parallel for schedule(dynamic, 256)

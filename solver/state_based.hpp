@@ -99,6 +99,16 @@ std::vector<double> dilatations(const Model& m, const std::vector<double>& u);
 /// active cells; PD rows: the state-based force density above), evaluated from the laws, without K.
 std::vector<double> reactions_from_laws(const Model& m, const std::vector<double>& u);
 
+/// One 2x2 block of node p's rows of K: F_p += b (u_q), b row-major (b[0] b[1]; b[2] b[3]).
+struct RowBlock {
+  std::size_t q;
+  double b[4];
+};
+
+/// Node p's two rows of K (dofs 2p, 2p+1) as blocks in ascending q, duplicates summed: the law
+/// visited for one row (FEM or PD by the coupling rule). assemble() is this for every node.
+void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row);
+
 /// The linear coupled stiffness K (F = K u), CSR written row by row.
 CsrMatrix assemble(const Model& m);
 

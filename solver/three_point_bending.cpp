@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
+#include <memory>
 #include <optional>
 #include <set>
 
@@ -11,6 +13,7 @@
 #include "pddo.hpp"
 #include "sparse_solver.hpp"
 #include "stability.hpp"
+#include "woodbury.hpp"
 
 namespace ccmpd::three_point_bending {
 
@@ -60,6 +63,10 @@ Params params_from_spec(const Spec& spec) {
   p.seed_fraction = fr.value("seed_fraction", 0.5);
   p.scheme2 = fr.value("scheme2", true);
   p.update_iterations = static_cast<int>(fr.value("update_iterations", 8.0));
+  const std::string mode = fr.value("update", std::string("woodbury"));
+  p.update = mode == "gmres" ? UpdateMode::gmres : mode == "refactorize" ? UpdateMode::refactorize : UpdateMode::woodbury;
+  p.update_rank = static_cast<int>(fr.value("update_rank", 600.0));
+  p.update_new_rows = static_cast<int>(fr.value("update_new_rows", 0.0));
   const json& sn = object_or_empty(d, "snapshots");
   std::set<int> steps;
   if (sn.contains("steps"))
@@ -79,7 +86,11 @@ double memory_bytes(const Spec& spec) {
   const double m = spec.horizon / spec.dx, pi = 3.14159265358979323846;
   const double S = pi * (m + 1.0) * (m + 1.0), S2 = pi * (2.0 * m + 1.0) * (2.0 * m + 1.0);
   const double nnz = 4.0 * n * S2;
-  return 2.0 * nnz * (40.0 + 4.0 * 8.0) + n * (2.0 * S + 30.0 * 8.0);
+  // A Woodbury update (fracture.update "woodbury") keeps W = K0^-1 E_R: 2n x update_rank doubles per operator.
+  const json& fr = object_or_empty(spec.doc, "fracture");
+  const bool woodbury = fr.value("update", std::string("woodbury")) == "woodbury";
+  const double W = woodbury ? 2.0 * 2.0 * n * fr.value("update_rank", 600.0) * 8.0 : 0.0;
+  return 2.0 * nnz * (40.0 + 4.0 * 8.0) + n * (2.0 * S + 30.0 * 8.0) + W;
 }
 
 bool crosses_precrack(double xp, double yp, double xq, double yq, double xc, double a) {
@@ -148,22 +159,12 @@ std::vector<Error> check(const Spec& spec) {
 
 namespace {
 
-// One typing's operator: K (unconstrained, kept), the reduced system, its factorization and the
-// solution for the unit load (u_y(C) = -1), with the reactions K u on every dof.
-struct UnitSolution {
-  CsrMatrix K;
-  ConstrainedSystem sys;
-  // Refinement only when the residual check fails (1e-10): refining further lowers ||K u - f|| but
-  // not the sum of the free-node residuals, which is what e_r (89) of a pure-FEM model measures
-  // (129k dofs: 1.24e-12 unrefined, 1.2e-11 after two long-double refinement steps).
-  SparseLU lu;
-  std::vector<double> u, F;
-};
-
 struct Counters {
-  double assemble_s = 0, reduce_s = 0, analyse_s = 0, factor_s = 0, solve_s = 0, check_s = 0, post_s = 0;
+  double assemble_s = 0, reduce_s = 0, analyse_s = 0, factor_s = 0, solve_s = 0, check_s = 0, post_s = 0, rows_s = 0, woodbury_s = 0;
   int factorizations = 0, symbolic_reused = 0, gmres_solves = 0, gmres_iterations = 0;
-  double worst_residual = 0, min_rcond = 1.0;
+  int woodbury_solves = 0, woodbury_max_rank = 0;
+  long long woodbury_columns = 0, rows_recomputed = 0;
+  double worst_residual = 0, min_rcond = 1.0, min_capacitance_rcond = 1.0;
   int refinements = 0, max_refinements = 0;  // explicit refinement steps of the LU solves (total, most in one)
 };
 
@@ -172,37 +173,185 @@ struct Counters {
 // solve whose residual stays above kMaxResidual after refinement is not trusted.
 constexpr double kMinRcond = 1e-13;
 constexpr double kMaxResidual = 1e-8;
+// Residual target of a Woodbury or GMRES update (relative, ||K u - f|| / ||f||).
+constexpr double kUpdateTol = 1e-12;
 
-std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std::vector<DofConstraint>& bc, UnitSolution& out,
-                                             Counters& c, int update_iterations) {
+// One typing's operator for the unit load u_y(C) = -1 and its solution u, with the reactions
+// F = K u on every dof. The base: K0 (unconstrained, kept for the reactions, MFEM-style), its
+// reduced system and LU. A later bond state or typing changes only the rows of the nodes that the
+// change reaches; those rows are recomputed from the laws, and their differences to K0 enter a
+// Woodbury update of the base LU (fracture.update "woodbury") until their number exceeds
+// fracture.update_rank, when K is assembled and factorized again.
+class UnitOperator {
+ public:
+  std::optional<std::vector<Error>> solve(const lps::Model& model, const std::vector<DofConstraint>& bc, const Params& P, Counters& c);
+  std::vector<double> u, F;
+  long long nnz() const { return K0_.nonZeros(); }
+
+ private:
+  CsrMatrix K0_;
+  ConstrainedSystem sys_;
+  // Refinement only when the residual check fails (1e-10): refining further lowers ||K u - f|| but
+  // not the sum of the free-node residuals, which is what e_r (89) of a pure-FEM model measures
+  // (129k dofs: 1.24e-12 unrefined, 1.2e-11 after two long-double refinement steps).
+  SparseLU lu_;
+  std::unique_ptr<WoodburyRowUpdate> upd_;
+  std::vector<double> rhs0_, value_of_dof_;  // base right-hand side; prescribed value per dof (NaN: free)
+  std::vector<std::uint8_t> alive_seen_;     // the bond state and typing the rows describe
+  std::vector<NodeKind> kind_seen_;
+  std::map<std::size_t, SparseRow> patch_;   // dof -> (K - K0) row, full indexing
+
+  std::optional<std::vector<Error>> assemble_and_solve(const lps::Model& model, const std::vector<DofConstraint>& bc, const Params& P,
+                                                       Counters& c);
+  bool update_rows(const lps::Model& model, Counters& c);  // false: refactorize (rank or new-row budget exhausted)
+  int P_new_rows_ = 0;                                     // fracture.update_new_rows (0: update_rank / 2)
+  void finish(const std::vector<double>& x, std::size_t ndofs);
+};
+
+void UnitOperator::finish(const std::vector<double>& x, std::size_t ndofs) {
+  u = expand(sys_, x, 1.0, ndofs);
+  F = apply_operator(K0_, u);
+  for (const auto& [dof, row] : patch_)
+    for (std::size_t t = 0; t < row.cols.size(); ++t) F[dof] += row.vals[t] * u[static_cast<std::size_t>(row.cols[t])];
+}
+
+std::optional<std::vector<Error>> UnitOperator::solve(const lps::Model& model, const std::vector<DofConstraint>& bc, const Params& P,
+                                                      Counters& c) {
+  if (P.update != UpdateMode::woodbury || upd_ == nullptr) return assemble_and_solve(model, bc, P, c);
+  P_new_rows_ = P.update_new_rows;
+  const auto tr = Clock::now();
+  const bool fits = update_rows(model, c);
+  c.rows_s += since(tr);
+  if (!fits) return assemble_and_solve(model, bc, P, c);
+  std::vector<double> rhs = rhs0_;
+  for (const auto& [dof, row] : patch_) {
+    const long f = sys_.free_of_dof[dof];
+    if (f < 0) continue;
+    for (std::size_t t = 0; t < row.cols.size(); ++t) {
+      const double v = value_of_dof_[static_cast<std::size_t>(row.cols[t])];
+      if (!std::isnan(v)) rhs[static_cast<std::size_t>(f)] -= row.vals[t] * v;
+    }
+  }
+  const long long columns_before = upd_->stats().columns;  // W's columns are solved lazily, in solve()
+  auto x = upd_->solve(rhs, kUpdateTol);
+  c.woodbury_columns += upd_->stats().columns - columns_before;
+  if (!x) return assemble_and_solve(model, bc, P, c);  // capacitance ill-conditioned or residual: start afresh
+  const auto& st = upd_->stats();
+  ++c.woodbury_solves;
+  c.woodbury_s += st.solve_s;
+  c.woodbury_max_rank = std::max(c.woodbury_max_rank, static_cast<int>(upd_->rank()));
+  c.min_capacitance_rcond = std::min(c.min_capacitance_rcond, st.capacitance_rcond);
+  c.worst_residual = std::max(c.worst_residual, st.residual);
+  finish(*x, 2 * model.nodes());
+  alive_seen_ = model.alive;
+  kind_seen_ = model.kind;
+  return std::nullopt;
+}
+
+bool UnitOperator::update_rows(const lps::Model& model, Counters& c) {
+  const std::size_t n = model.nodes(), S = model.S();
+  // Rows a change can reach: a node's own kind; a bond (p, s) enters m_p, theta_p and the rows of p
+  // and of every node whose family holds p (theta_p in their t_ji).
+  std::vector<std::uint8_t> mark(n, 0);
+  for (std::size_t p = 0; p < n; ++p) {
+    if (model.kind[p] != kind_seen_[p]) mark[p] = 1;
+    bool bond_changed = false;
+    for (std::size_t s = 0; s < S && !bond_changed; ++s) bond_changed = model.alive[p * S + s] != alive_seen_[p * S + s];
+    if (!bond_changed) continue;
+    mark[p] = 1;
+    for (std::size_t s = 0; s < S; ++s)
+      if (const long q = model.neighbour(p, s); q >= 0) mark[static_cast<std::size_t>(q)] = 1;
+  }
+  std::vector<lps::RowBlock> blocks;
+  SparseRow full[2], reduced;
+  std::vector<std::pair<int, SparseRow>> rows;  // reduced row -> its delta, applied below
+  std::size_t fresh = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    if (mark[p] == 0) continue;
+    ++c.rows_recomputed;
+    lps::assemble_row(model, p, blocks);
+    for (int a = 0; a < 2; ++a) {
+      const std::size_t dof = 2 * p + static_cast<std::size_t>(a);
+      // delta = new row - K0 row over the union of both patterns (both ascending).
+      SparseRow& d = full[a];
+      d.cols.clear();
+      d.vals.clear();
+      const int* ci = K0_.innerIndexPtr() + K0_.outerIndexPtr()[dof];
+      const double* cv = K0_.valuePtr() + K0_.outerIndexPtr()[dof];
+      const int len = K0_.outerIndexPtr()[dof + 1] - K0_.outerIndexPtr()[dof];
+      int k = 0;
+      auto emit = [&](int col, double v) {
+        if (v != 0.0) { d.cols.push_back(col); d.vals.push_back(v); }
+      };
+      for (const auto& blk : blocks)
+        for (int b = 0; b < 2; ++b) {
+          const int col = static_cast<int>(2 * blk.q) + b;
+          const double nv = blk.b[2 * a + b];
+          while (k < len && ci[k] < col) { emit(ci[k], -cv[k]); ++k; }
+          if (k < len && ci[k] == col) { emit(col, nv - cv[k]); ++k; }
+          else emit(col, nv);
+        }
+      while (k < len) { emit(ci[k], -cv[k]); ++k; }
+      if (d.cols.empty()) patch_.erase(dof); else patch_[dof] = d;
+      const long f = sys_.free_of_dof[dof];
+      if (f < 0) continue;  // a constrained row: only its reaction uses the patch
+      reduced.cols.clear();
+      reduced.vals.clear();
+      for (std::size_t t = 0; t < d.cols.size(); ++t)
+        if (const long fc = sys_.free_of_dof[static_cast<std::size_t>(d.cols[t])]; fc >= 0) {
+          reduced.cols.push_back(static_cast<int>(fc));
+          reduced.vals.push_back(d.vals[t]);
+        }
+      if (!reduced.cols.empty() && !upd_->has_row(static_cast<int>(f))) ++fresh;
+      rows.emplace_back(static_cast<int>(f), reduced);
+    }
+  }
+  // One change with more new rows than this (the PD seed: hundreds) is cheaper refactorized. The
+  // rows of the first change after a factorization are all new, yet the events that follow reuse
+  // them, so the budget is not a per-event cost comparison (that would refactorize every event).
+  const std::size_t budget = P_new_rows_ > 0 ? static_cast<std::size_t>(P_new_rows_) : upd_->max_rank() / 2;
+  if (fresh > budget) return false;
+  for (auto& [f, d] : rows)
+    if (!upd_->set_row(f, std::move(d))) return false;
+  return true;
+}
+
+std::optional<std::vector<Error>> UnitOperator::assemble_and_solve(const lps::Model& model, const std::vector<DofConstraint>& bc,
+                                                                   const Params& P, Counters& c) {
+  const std::size_t ndofs = 2 * model.nodes();
+  upd_.reset();
+  patch_.clear();
   auto t = Clock::now();
-  out.K = lps::assemble(model);
+  K0_ = lps::assemble(model);
   c.assemble_s += since(t);
   t = Clock::now();
-  auto sys = reduce(out.K, bc);
+  auto sys = reduce(K0_, bc);
   if (!sys) return sys.errors();
-  out.sys.free_of_dof = std::move(sys->free_of_dof);
-  out.sys.free_dofs = std::move(sys->free_dofs);
-  out.sys.constraints = std::move(sys->constraints);
-  out.sys.Kff = std::move(sys->Kff);
-  out.sys.Kfc = std::move(sys->Kfc);
+  sys_.free_of_dof = std::move(sys->free_of_dof);
+  sys_.free_dofs = std::move(sys->free_dofs);
+  sys_.constraints = std::move(sys->constraints);
+  sys_.Kff = std::move(sys->Kff);
+  sys_.Kfc = std::move(sys->Kfc);
+  value_of_dof_.assign(ndofs, std::nan(""));
+  for (const auto& k : sys_.constraints) value_of_dof_[k.dof] = k.value;
   c.reduce_s += since(t);
-  const auto rhs = reduced_rhs(out.sys, 1.0);
-  if (update_iterations > 0 && out.lu.factorized()) {
+  rhs0_ = reduced_rhs(sys_, 1.0);
+  alive_seen_ = model.alive;
+  kind_seen_ = model.kind;
+  if (P.update == UpdateMode::gmres && P.update_iterations > 0 && lu_.factorized()) {
     // The bond state changed a little: GMRES preconditioned by the last factorization.
     int it = 0;
-    auto x = out.lu.solve_nearby(out.sys.Kff, rhs, 1e-12, update_iterations, it);
+    auto x = lu_.solve_nearby(sys_.Kff, rhs0_, kUpdateTol, P.update_iterations, it);
     c.gmres_iterations += it;
-    c.solve_s += out.lu.stats().solve_s;
+    c.solve_s += lu_.stats().solve_s;
     if (x) {
       ++c.gmres_solves;
-      c.worst_residual = std::max(c.worst_residual, out.lu.stats().residual);
-      out.u = expand(out.sys, *x, 1.0, 2 * model.nodes());
-      out.F = apply_operator(out.K, out.u);
+      c.worst_residual = std::max(c.worst_residual, lu_.stats().residual);
+      finish(*x, ndofs);
       return std::nullopt;
     }
   }
-  auto f = out.lu.factorize(out.sys.Kff);
+  auto f = lu_.factorize(sys_.Kff);
   if (!f) {
     auto errors = f.errors();
     for (auto& e : errors)
@@ -212,7 +361,7 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
       }
     return errors;
   }
-  const auto& st = out.lu.stats();
+  const auto& st = lu_.stats();
   if (!(st.rcond >= kMinRcond))
     return std::vector<Error>{{"/supports", "the stiffness is singular to working precision (UMFPACK rcond " + format_number(st.rcond) +
                                                 " < " + format_number(kMinRcond) +
@@ -223,19 +372,20 @@ std::optional<std::vector<Error>> solve_unit(const lps::Model& model, const std:
   ++c.factorizations;
   c.symbolic_reused += st.reused_symbolic ? 1 : 0;
   c.min_rcond = std::min(c.min_rcond, st.rcond);
-  auto x = out.lu.solve(rhs);
+  auto x = lu_.solve(rhs0_);
   if (!x) return x.errors();
-  c.refinements += out.lu.stats().refinements;
-  c.max_refinements = std::max(c.max_refinements, out.lu.stats().refinements);
-  if (!(out.lu.stats().residual <= kMaxResidual))
+  c.refinements += lu_.stats().refinements;
+  c.max_refinements = std::max(c.max_refinements, lu_.stats().refinements);
+  if (!(lu_.stats().residual <= kMaxResidual))
     return std::vector<Error>{{"", "the solve did not reach ||K u - f|| / ||f|| <= " + format_number(kMaxResidual) + " (residual " +
-                                       format_number(out.lu.stats().residual) + " after " + std::to_string(out.lu.stats().refinements) +
-                                       " refinement steps, rcond " + format_number(out.lu.stats().rcond) + ")",
+                                       format_number(lu_.stats().residual) + " after " + std::to_string(lu_.stats().refinements) +
+                                       " refinement steps, rcond " + format_number(lu_.stats().rcond) + ")",
                                ErrorKind::numerical}};
-  c.solve_s += out.lu.stats().solve_s;
-  c.worst_residual = std::max(c.worst_residual, out.lu.stats().residual);
-  out.u = expand(out.sys, *x, 1.0, 2 * model.nodes());
-  out.F = apply_operator(out.K, out.u);
+  c.solve_s += lu_.stats().solve_s;
+  c.worst_residual = std::max(c.worst_residual, lu_.stats().residual);
+  finish(*x, ndofs);
+  if (P.update == UpdateMode::woodbury && P.update_rank > 0)
+    upd_ = std::make_unique<WoodburyRowUpdate>(lu_, sys_.Kff, static_cast<std::size_t>(P.update_rank));
   return std::nullopt;
 }
 
@@ -300,7 +450,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
 
   Result r;
   Counters cnt;
-  UnitSolution s1, s2;
+  UnitOperator s1, s2;
   std::vector<std::uint8_t> has_broken(n, 0);   // node has a bond broken during the run
   std::vector<NodeKind> kind2 = model.kind;
   bool seeded = false, changed = true, changed_since_s2 = true, stopped = false;
@@ -317,7 +467,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
     int breaks_step = 0, solves_step = 0;
     while (true) {
       if (changed) {
-        if (auto e = solve_unit(model, bc, s1, cnt, P.update_iterations)) return *e;
+        if (auto e = s1.solve(model, bc, P, cnt)) return *e;
         ++solves_step;
         const auto tc = Clock::now();
         std::vector<std::uint8_t> pd(n, 0);
@@ -355,6 +505,10 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         }
         model.kind = switch_nodes(model, model.kind, has_broken, model.delta);
         if (growth_start < 0) growth_start = step;
+        // Progress inside a step: an unstable crack run breaks hundreds of bonds at one load.
+        progress.report(static_cast<double>(step - 1) / P.steps,
+                        "step " + std::to_string(step) + "/" + std::to_string(P.steps) + ", break event " + std::to_string(events) +
+                            ": broken " + std::to_string(broken_pairs) + ", crack tip y " + format_number(tip_y));
         changed = changed_since_s2 = true;
         continue;
       }
@@ -371,7 +525,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         if (model.kind[p] == NodeKind::pd) kind2[p] = NodeKind::pd;
       lps::Model m2 = model;
       m2.kind = kind2;
-      if (auto e = solve_unit(m2, bc, s2, cnt, P.update_iterations)) return *e;
+      if (auto e = s2.solve(m2, bc, P, cnt)) return *e;
       changed_since_s2 = false;
     }
     cnt.post_s += since(tp);
@@ -460,9 +614,20 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                                  {"precrack", {{"x", P.crack_x}, {"x_line", xc}, {"length", a0}}},
                                  {"fracture", {{"s0", P.s0}, {"break_tolerance", P.break_tolerance}, {"max_events", P.max_events},
                                                {"seed_radius", P.seed_radius}, {"seed_fraction", P.seed_fraction}, {"scheme2", P.scheme2},
+                                               {"update", update_mode_name(P.update)}, {"update_rank", P.update_rank},
+                                               {"update_new_rows", P.update_new_rows},
                                                {"update_iterations", P.update_iterations}}},
                                  {"snapshot_steps", P.snapshot_steps}};
-  r.extra["solver"] = {{"name", "UMFPACK (umfpack_dl), IRSTEP 0, explicit residual check"},
+  r.extra["solver"] = {{"name", std::string("UMFPACK (umfpack_dl), IRSTEP 0, explicit residual check; changes of K: ") +
+                                    (P.update == UpdateMode::woodbury ? "Woodbury row update of the last LU"
+                                     : P.update == UpdateMode::gmres  ? "GMRES preconditioned by the last LU"
+                                                                      : "refactorization")},
+                       {"update", update_mode_name(P.update)},
+                       {"woodbury_solves", cnt.woodbury_solves},
+                       {"woodbury_columns", cnt.woodbury_columns},
+                       {"woodbury_max_rank", cnt.woodbury_max_rank},
+                       {"min_capacitance_rcond", cnt.min_capacitance_rcond},
+                       {"rows_recomputed", cnt.rows_recomputed},
                        {"blas", blas_in_use()},
                        {"factorizations", cnt.factorizations},
                        {"gmres_solves", cnt.gmres_solves},
@@ -471,7 +636,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                        {"min_rcond", cnt.min_rcond},
                        {"worst_residual", cnt.worst_residual},
                        {"dofs", 2 * n},
-                       {"nnz_last", s1.K.nonZeros()},
+                       {"nnz_last", s1.nnz()},
                        {"refinements", cnt.refinements}};
   r.extra["numerics"] = solve_numerics(cnt.min_rcond, cnt.worst_residual, cnt.refinements, cnt.max_refinements, 1e-10, kMinRcond);
   r.timings.assemble_s = cnt.assemble_s;
@@ -480,6 +645,8 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   r.timings.more["factor_s"] = cnt.factor_s;
   r.timings.more["solve_s"] = cnt.solve_s;
   r.timings.more["stretch_check_s"] = cnt.check_s;
+  r.timings.more["rows_s"] = cnt.rows_s;
+  r.timings.more["woodbury_s"] = cnt.woodbury_s;
   r.timings.more["postprocess_s"] = cnt.post_s;
   r.timings.more["steps_s"] = loop_s;
   r.timings.total_s = since(t0);

@@ -16,6 +16,13 @@
 namespace ccmpd::three_point_bending {
 
 /// The scene's parameters with every default resolved (spec keys in docs/three_point_bending.md).
+/// After a change of the bond state or typing: a Woodbury update of the last LU with the changed
+/// rows (solver/woodbury.hpp), GMRES preconditioned by the last LU, or a fresh factorization.
+enum class UpdateMode { woodbury, gmres, refactorize };
+inline const char* update_mode_name(UpdateMode m) {
+  return m == UpdateMode::woodbury ? "woodbury" : m == UpdateMode::gmres ? "gmres" : "refactorize";
+}
+
 struct Params {
   std::array<double, 2> A{}, B{}, C{};   // support A (pinned), B (roller), load point C
   double final_displacement = 0.0;       // |u_y(C)| at the last step (downward)
@@ -29,8 +36,12 @@ struct Params {
   double seed_radius = 0.0;              // PD seed around the pre-crack tip
   double seed_fraction = 0.5;            // seed when the FEM field stretches a tip bond to this * s0
   bool scheme2 = true;                   // post-process with the scheme 2 typing (2 delta)
-  int update_iterations = 8;             // after a change: GMRES preconditioned by the last LU, at most
-                                         // this many iterations, else refactorize (0: always refactorize)
+  UpdateMode update = UpdateMode::woodbury;  // how a changed K is solved (fracture.update)
+  int update_rank = 600;                 // woodbury: most rows changed since the last factorization
+  int update_new_rows = 0;               // woodbury: most rows one change may add, else refactorize
+                                         // (0: update_rank / 2)
+  int update_iterations = 8;             // gmres: GMRES preconditioned by the last LU, at most this
+                                         // many iterations, else refactorize (0: always refactorize)
   std::vector<int> snapshot_steps;       // steps whose node fields go to the HDF5 file
 };
 

@@ -126,3 +126,43 @@ TEST(Constraints, NodeSets) {
   EXPECT_EQ(nearest_node(g, -3.0, 9.0), g.index(0, 2));
   EXPECT_EQ(nodes_in_box(g, {0.0, 0.0}, {0.5, 1.0}).size(), 6u);
 }
+
+TEST(SparseLU, BlockSolveWithTheExtractedFactorsMatchesUmfpackSolves) {
+  // A non-symmetric sparse matrix with rows of very different scales (UMFPACK scales rows and
+  // permutes both ways): block solves of 5 columns in a row-major array of leading dimension 8.
+  const int n = 200;
+  std::vector<Eigen::Triplet<double>> t;
+  for (int i = 0; i < n; ++i) {
+    const double scale = std::pow(10.0, (i % 7) - 3);
+    t.emplace_back(i, i, scale * (6.0 + std::sin(i)));
+    t.emplace_back(i, (i + 1) % n, scale * std::cos(3.0 * i));
+    t.emplace_back(i, (i * 17 + 5) % n, scale * 0.7);
+    if (i > 2) t.emplace_back(i, i - 3, -scale * 1.3);
+  }
+  CsrMatrix K(n, n);
+  K.setFromTriplets(t.begin(), t.end());
+  K.makeCompressed();
+  SparseLU lu;
+  ASSERT_TRUE(lu.factorize(K));
+  const std::size_t ld = 8, m = 5;
+  std::vector<double> X(static_cast<std::size_t>(n) * ld, -99.0), B(X);
+  for (int i = 0; i < n; ++i)
+    for (std::size_t c = 0; c < m; ++c) X[static_cast<std::size_t>(i) * ld + c] = std::sin(1.0 + i * (c + 1));
+  B = X;
+  ASSERT_TRUE(lu.apply_inverse_block(X.data(), ld, m));
+  EXPECT_GT(lu.factor_entries(), static_cast<std::size_t>(3 * n));
+  for (std::size_t c = 0; c < m; ++c) {
+    std::vector<double> b(n), x(n);
+    for (int i = 0; i < n; ++i) b[static_cast<std::size_t>(i)] = B[static_cast<std::size_t>(i) * ld + c];
+    ASSERT_TRUE(lu.apply_inverse(b.data(), x.data()));
+    double worst = 0, big = 0;
+    for (int i = 0; i < n; ++i) {
+      worst = std::max(worst, std::fabs(X[static_cast<std::size_t>(i) * ld + c] - x[static_cast<std::size_t>(i)]));
+      big = std::max(big, std::fabs(x[static_cast<std::size_t>(i)]));
+    }
+    EXPECT_LT(worst, 1e-12 * big) << "column " << c;
+    EXPECT_LT(relative_residual(K, x, b), 1e-9);  // rows scaled over 1e6: the residual floor is higher
+  }
+  // Columns outside 0..m-1 are left alone.
+  for (int i = 0; i < n; ++i) EXPECT_EQ(X[static_cast<std::size_t>(i) * ld + 6], -99.0);
+}

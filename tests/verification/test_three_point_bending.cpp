@@ -142,3 +142,34 @@ TEST(ThreePointBending, RunFileHoldsHistoryAndFields) {
   EXPECT_TRUE(std::filesystem::exists(dir + "/run.xdmf"));
   std::filesystem::remove_all(dir);
 }
+
+// fracture.update "woodbury" (forced for every change: at this size the measured costs would pick a
+// refactorization) against a fresh assembly and factorization for every change: the same bond
+// state at every step, the same reactions to rounding.
+TEST(ThreePointBending, WoodburyUpdateMatchesRefactorization) {
+  auto with = [](const char* mode) {
+    auto doc = ccmpd::testing::load_json("jobs/three_point_bending/coarse.json");
+    doc["fracture"]["update"] = mode;
+    doc["fracture"]["update_new_rows"] = 4000;
+    doc["fracture"]["update_rank"] = 4000;
+    return ccmpd::testing::run_or_fail(ccmpd::testing::parse_or_fail(doc));
+  };
+  const Result w = with("woodbury"), f = with("refactorize");
+  EXPECT_GT(w.extra["solver"]["woodbury_solves"].get<int>(), 5);
+  EXPECT_GT(w.extra["solver"]["woodbury_columns"].get<long long>(), 100);
+  EXPECT_EQ(f.extra["solver"]["woodbury_solves"].get<int>(), 0);
+  EXPECT_LT(w.extra["solver"]["factorizations"].get<int>(), f.extra["solver"]["factorizations"].get<int>() / 4);
+  ASSERT_EQ(w.history.size(), f.history.size());
+  ASSERT_GT(f.extra["broken_bonds"].get<long long>(), 5);
+  for (std::size_t k = 0; k < w.history.size(); ++k) {
+    const auto &a = w.history[k], &b = f.history[k];
+    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]);
+    for (const char* key : {"F_A", "F_B", "F_C", "F_C_scheme2"}) {
+      const double x = a[key].get<double>(), y = b[key].get<double>();
+      EXPECT_NEAR(x, y, 1e-10 * std::fabs(y)) << key << " at step " << k + 1;
+    }
+    EXPECT_NEAR(a["e_r"]["scheme1"].get<double>(), b["e_r"]["scheme1"].get<double>(), 1e-9);
+  }
+  EXPECT_LT(w.extra["solver"]["worst_residual"].get<double>(), 1e-12);
+}
