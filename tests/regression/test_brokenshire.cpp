@@ -5,6 +5,7 @@
 // not asserted.
 #include <cmath>
 #include <cstdio>
+#include <numbers>
 
 #include "brokenshire.hpp"
 #include "test_support.hpp"
@@ -148,4 +149,51 @@ TEST(Brokenshire, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
     prev_pd = pd;
     prev_b = b;
   }
+}
+
+// The crack path at coarse resolution (tests/specs/brokenshire_crack_path.json: the CI spec with
+// max_events 50 and scheme 2 off, about 2.5 min): the broken bonds spread along the notch tip line
+// over the width, stay at the notch plane, and at the last step (load 1 mm) leave the tip line's
+// cell: a broken bond's midpoint more than dx from the tip line, damage below the tip.
+TEST(BrokenshireCrackPath, CrackLeavesTheNotchTipCellAlongTheNotchPlane) {
+  const Spec spec = parse_or_fail(load_json("tests/specs/brokenshire_crack_path.json"));
+  const Result r = run_or_fail(spec);
+  const auto P = brokenshire::params_from_spec(spec);
+  ASSERT_TRUE(r.warnings.empty()) << r.warnings.front();  // all 40 steps, not stopped by max_events
+  ASSERT_EQ(r.history.size(), 40u);
+  const auto& last = r.history.back();
+  const double front = last["crack_front"].get<double>();
+  EXPECT_GT(front, P.dx) << "no broken bond beyond the notch tip cell";
+  ASSERT_FALSE(r.snapshots.empty());
+  const auto& snap = r.snapshots.back();
+  ASSERT_EQ(snap.step, 40);
+  const double a = P.notch_angle_deg * std::numbers::pi / 180.0, z_tip = P.size[2] - P.notch_depth;
+  double plane_max = 0.0, z_min = 1e300, along_min = 1e300, along_max = -1e300;
+  std::size_t damaged = 0;
+  for (std::size_t p = 0; p < snap.damage.size(); ++p) {
+    if (snap.damage[p] <= 0.0) continue;
+    ++damaged;
+    const std::array<double, 3> x{r.coordinates[3 * p], r.coordinates[3 * p + 1], r.coordinates[3 * p + 2]};
+    plane_max = std::max(plane_max, std::fabs(brokenshire::notch_distance(P, x)));
+    z_min = std::min(z_min, x[2]);
+    const double along = (x[0] - P.notch_centre[0]) * std::cos(a) - (x[1] - P.notch_centre[1]) * std::sin(a);
+    along_min = std::min(along_min, along);
+    along_max = std::max(along_max, along);
+  }
+  ASSERT_GT(damaged, 0u);
+  // Near the notch plane: every damaged node (an end of a broken bond) within one horizon of it.
+  EXPECT_LE(plane_max, P.delta);
+  // Below the tip: damage at least one cell under the notch bottom.
+  EXPECT_LE(z_min, z_tip - P.dx + 1e-9);
+  // Along the tip line: over most of its length (W / cos 45 deg = 141 mm).
+  const double tip_length = P.size[1] / std::cos(a);
+  EXPECT_GT(along_max - along_min, 0.7 * tip_length);
+  std::printf("brokenshire crack path: %g broken bonds, %zu damaged nodes, crack front %.4f m (dx %.3f), damage within %.4f m of the "
+              "notch plane, down to z = %.3f (tip %.3f), along the tip line over %.4f of %.4f m, events %s, %.1f s\n",
+              last["broken_bonds"].get<double>(), damaged, front, P.dx, plane_max, z_min, z_tip, along_max - along_min, tip_length,
+              r.extra["break_events"].dump().c_str(), r.timings.total_s);
+  for (const auto& h : r.history)
+    if (h["breaks"].get<double>() > 0)
+      std::printf("  step %d: %g breaks, %g broken, crack front %.4f m, PD nodes %g, e_r %.3e\n", h["step"].get<int>(), h["breaks"].get<double>(),
+                  h["broken_bonds"].get<double>(), h["crack_front"].get<double>(), h["pd_nodes"].get<double>(), h["e_r"]["scheme1"].get<double>());
 }
