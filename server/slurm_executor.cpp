@@ -516,26 +516,14 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
     done["ok"] = false;
     done["error"] = exited_ok ? std::string("the engine's output is not a JSON document") : failure_text(child, wall);
   } else {
-    ResultFile file;
+    ResultFile file = result_file_from_run(result, dir + "/out", json::parse(read_text(dir + "/spec.json"), nullptr, false),
+                                           task.value("spec_sha256", std::string()));
     file.job_id = job_id;
     file.attempt = attempt;
-    file.spec = json::parse(read_text(dir + "/spec.json"), nullptr, false);
-    file.spec_hash = result.value("spec_sha256", task.value("spec_sha256", std::string()));
-    file.code_version = result.value("code_version", std::string(code_version()));
-    file.result = result;
-    file.summary = summarise_result(result);
     file.stats.wall_s = child.wall_s;
     file.stats.cpu_s = child.cpu_s;
     file.stats.max_rss_kb = child.max_rss_kb;
     file.stats.exit_code = child.exit_code;
-    file.dim = result.contains("sum_F") && result["sum_F"].is_array() ? static_cast<int>(result["sum_F"].size()) : 1;
-    file.history = result.contains("history") && result["history"].is_array() ? result["history"] : json::array();
-    const std::string csv = read_text(dir + "/out/reactions.csv");
-    if (!csv.empty() && !parse_reactions_csv(csv, file.dim, file.coordinates, file.reactions, file.kind)) {
-      file.coordinates.clear();
-      file.reactions.clear();
-      file.kind.clear();
-    }
     Hdf5ResultWriter writer(dir);
     auto written = writer.write(file);
     if (!written) {

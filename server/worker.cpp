@@ -22,8 +22,11 @@ json summarise_result(const json& r) {
   return s;
 }
 
-bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
-                         std::vector<int>& kind) {
+namespace {
+// The per-node CSV files of --out (node, dim coordinates, kind, dim values): calls row(cells) for
+// every data row; false on a malformed row or when row() returns false.
+template <class Row>
+bool for_each_node_row(const std::string& text, int dim, Row&& row) {
   std::istringstream in(text);
   std::string line;
   if (!std::getline(in, line)) return false;  // header
@@ -35,14 +38,23 @@ bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& 
     while (std::getline(ls, cell, ',')) cells.push_back(cell);
     if (cells.size() != static_cast<std::size_t>(2 + 2 * dim)) return false;
     try {
-      for (int k = 0; k < dim; ++k) coords.push_back(std::stod(cells[1 + k]));
-      kind.push_back(cells[1 + dim] == "PD" ? 1 : 0);
-      for (int k = 0; k < dim; ++k) forces.push_back(std::stod(cells[2 + dim + k]));
+      if (!row(cells)) return false;
     } catch (const std::exception&) {
       return false;
     }
   }
   return true;
+}
+}  // namespace
+
+bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
+                         std::vector<int>& kind) {
+  return for_each_node_row(text, dim, [&](const std::vector<std::string>& cells) {
+    for (int k = 0; k < dim; ++k) coords.push_back(std::stod(cells[1 + k]));
+    kind.push_back(cells[1 + dim] == "PD" ? 1 : 0);
+    for (int k = 0; k < dim; ++k) forces.push_back(std::stod(cells[2 + dim + k]));
+    return true;
+  });
 }
 
 namespace {
@@ -51,25 +63,12 @@ namespace {
 /// dense n x dim map.
 bool parse_out_of_balance_csv(const std::string& text, int dim, std::size_t n, std::vector<double>& b) {
   b.assign(n * static_cast<std::size_t>(dim), 0.0);
-  std::istringstream in(text);
-  std::string line;
-  if (!std::getline(in, line)) return false;  // header
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    std::vector<std::string> cells;
-    std::stringstream ls(line);
-    std::string cell;
-    while (std::getline(ls, cell, ',')) cells.push_back(cell);
-    if (cells.size() != static_cast<std::size_t>(2 + 2 * dim)) return false;
-    try {
-      const std::size_t node = std::stoul(cells[0]);
-      if (node >= n) return false;
-      for (int k = 0; k < dim; ++k) b[node * dim + k] = std::stod(cells[2 + dim + k]);
-    } catch (const std::exception&) {
-      return false;
-    }
-  }
-  return true;
+  return for_each_node_row(text, dim, [&](const std::vector<std::string>& cells) {
+    const std::size_t node = std::stoul(cells[0]);
+    if (node >= n) return false;
+    for (int k = 0; k < dim; ++k) b[node * dim + k] = std::stod(cells[2 + dim + k]);
+    return true;
+  });
 }
 
 std::string read_text(const std::string& path) {
@@ -79,6 +78,32 @@ std::string read_text(const std::string& path) {
   buf << in.rdbuf();
   return buf.str();
 }
+
+}  // namespace
+
+ResultFile result_file_from_run(const json& result, const std::string& out_dir, const json& spec, const std::string& spec_hash) {
+  ResultFile file;
+  file.spec = spec;
+  file.spec_hash = result.value("spec_sha256", spec_hash);
+  file.code_version = result.value("code_version", std::string(code_version()));
+  file.result = result;
+  file.summary = summarise_result(result);
+  file.dim = result.contains("sum_F") && result["sum_F"].is_array() ? static_cast<int>(result["sum_F"].size()) : 1;
+  file.history = result.contains("history") && result["history"].is_array() ? result["history"] : json::array();
+  const std::string csv = read_text(out_dir + "/reactions.csv");
+  if (!csv.empty() && !parse_reactions_csv(csv, file.dim, file.coordinates, file.reactions, file.kind)) {
+    file.coordinates.clear();
+    file.reactions.clear();
+    file.kind.clear();
+  }
+  // plate2d: the per-node out-of-balance map b (docs/plate2d.md), kept for the dashboard.
+  const std::string oob = read_text(out_dir + "/out_of_balance.csv");
+  if (!oob.empty() && !file.kind.empty() && !parse_out_of_balance_csv(oob, file.dim, file.kind.size(), file.out_of_balance))
+    file.out_of_balance.clear();
+  return file;
+}
+
+namespace {
 
 std::string last_lines(const std::string& text, std::size_t n) {
   std::vector<std::string> lines;
@@ -208,27 +233,10 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
     cleanup();
     return ExecOutcome::failed;
   }
-  ResultFile file;
+  ResultFile file = result_file_from_run(result, dir + "/out", claim.spec, claim.spec_hash);
   file.job_id = claim.job_id;
   file.attempt = claim.attempt;
-  file.spec = claim.spec;
-  file.spec_hash = result.value("spec_sha256", claim.spec_hash);
-  file.code_version = result.value("code_version", std::string(code_version()));
-  file.result = result;
-  file.summary = summarise_result(result);
   file.stats = stats;
-  file.dim = result.contains("sum_F") && result["sum_F"].is_array() ? static_cast<int>(result["sum_F"].size()) : 1;
-  file.history = result.contains("history") && result["history"].is_array() ? result["history"] : json::array();
-  const std::string csv = read_text(dir + "/out/reactions.csv");
-  if (!csv.empty() && !parse_reactions_csv(csv, file.dim, file.coordinates, file.reactions, file.kind)) {
-    file.coordinates.clear();
-    file.reactions.clear();
-    file.kind.clear();
-  }
-  // plate2d: the per-node out-of-balance map b (docs/plate2d.md), kept for the dashboard.
-  const std::string oob = read_text(dir + "/out/out_of_balance.csv");
-  if (!oob.empty() && !file.kind.empty() && !parse_out_of_balance_csv(oob, file.dim, file.kind.size(), file.out_of_balance))
-    file.out_of_balance.clear();
   auto written = writer_.write(file);
   if (!written) {
     store_.fail(claim, "cannot store the result: " + format_errors(written.errors()), stats);

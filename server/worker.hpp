@@ -35,6 +35,11 @@ json summarise_result(const json& result);
 bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
                          std::vector<int>& kind);
 
+/// The stored form of one engine run: `result` (the engine's JSON) plus the per-node files of its
+/// --out directory (reactions.csv, out_of_balance.csv). Job id, attempt and stats are the caller's.
+/// Shared by the local workers and the Slurm executor.
+ResultFile result_file_from_run(const json& result, const std::string& out_dir, const json& spec, const std::string& spec_hash);
+
 enum class ExecOutcome { succeeded, failed, lost, released };
 
 /// Runs one claimed job to its end.
