@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "compare.hpp"
+#include "sqlite_statement.hpp"
 #include "report.hpp"
 #include "service.hpp"
 
@@ -18,55 +19,8 @@ namespace {
 
 Error io_error(const std::string& what) { return Error{"", what, ErrorKind::io}; }
 
-/// A prepared statement; SQLite errors become exceptions inside this file, Errors at its boundary.
-class Q {
- public:
-  Q(sqlite3* db, const char* sql) : db_(db) {
-    if (sqlite3_prepare_v2(db, sql, -1, &st_, nullptr) != SQLITE_OK)
-      throw std::runtime_error(std::string("sqlite: prepare: ") + sqlite3_errmsg(db));
-  }
-  ~Q() { sqlite3_finalize(st_); }
-  Q(const Q&) = delete;
-  Q& operator=(const Q&) = delete;
-  Q& bind(int i, const std::string& v) {
-    sqlite3_bind_text(st_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
-    return *this;
-  }
-  Q& bind(int i, double v) {
-    sqlite3_bind_double(st_, i, v);
-    return *this;
-  }
-  Q& bind(int i, std::int64_t v) {
-    sqlite3_bind_int64(st_, i, v);
-    return *this;
-  }
-  bool step() {
-    const int rc = sqlite3_step(st_);
-    if (rc == SQLITE_ROW) return true;
-    if (rc == SQLITE_DONE) return false;
-    throw std::runtime_error(std::string("sqlite: step: ") + sqlite3_errmsg(db_));
-  }
-  std::string text(int c) const {
-    const auto* p = sqlite3_column_text(st_, c);
-    return p ? std::string(reinterpret_cast<const char*>(p), static_cast<std::size_t>(sqlite3_column_bytes(st_, c))) : "";
-  }
-  json js(int c) const { return json::parse(text(c), nullptr, false); }
-  double f64(int c) const { return sqlite3_column_double(st_, c); }
-  std::int64_t i64(int c) const { return sqlite3_column_int64(st_, c); }
-
- private:
-  sqlite3* db_;
-  sqlite3_stmt* st_ = nullptr;
-};
-
-void exec(sqlite3* db, const char* sql) {
-  char* msg = nullptr;
-  if (sqlite3_exec(db, sql, nullptr, nullptr, &msg) != SQLITE_OK) {
-    const std::string m = msg ? msg : "?";
-    sqlite3_free(msg);
-    throw std::runtime_error("sqlite: " + m);
-  }
-}
+using Q = sql::Stmt;
+constexpr auto exec = sql::exec_sql;
 
 constexpr const char* kBaselineCols = "name, studies, code_versions, spec_hashes, snapshot, description, created_at";
 
