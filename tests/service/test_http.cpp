@@ -19,6 +19,7 @@
 #include "spec.hpp"
 #include "store.hpp"
 #include "test_support.hpp"
+#include "service_fixture.hpp"
 #include "worker.hpp"
 
 using namespace ccmpd::server;
@@ -27,76 +28,17 @@ using nlohmann::json;
 
 namespace {
 
-struct Options {
-  bool workers = true;
-  int worker_count = 2;
-  std::string token;
-  std::size_t max_body = 1u << 20;
-};
+using Options = ccmpd::test::ServiceOptions;
+using TestServer = ccmpd::test::InProcessService;
 
 Options opts(bool workers, int worker_count = 2, std::string token = "", std::size_t max_body = 1u << 20) {
   Options o;
-  o.workers = workers;
+  o.start_workers = workers;
   o.worker_count = worker_count;
   o.token = std::move(token);
   o.max_body = max_body;
   return o;
 }
-
-/// A whole service instance in this process.
-class TestServer {
- public:
-  explicit TestServer(Options o = {}) {
-    data_ = std::move(*DataDir::open(dir_ / "data"));
-    store_ = std::move(*Store::open(data_->db_path(), clock_));
-    writer_ = std::make_unique<Hdf5ResultWriter>(data_->results_dir());
-    WorkerConfig wc;
-    wc.work_dir = data_->work_dir();
-    wc.engine = CCMPD_BINARY;
-    wc.lease_s = 10;
-    wc.heartbeat_s = 0.5;
-    wc.limits.wall_s = 120;
-#if defined(__SANITIZE_ADDRESS__)
-    wc.limits.memory_bytes = 0;  // ASan reserves terabytes of address space
-#else
-    wc.limits.memory_bytes = std::size_t(2) << 30;
-#endif
-    pool_ = std::make_unique<WorkerPool>(data_->db_path(), launcher_, *writer_, clock_, wc, o.worker_count, "test");
-    HttpConfig hc;
-    hc.port = 0;
-    hc.token = o.token;
-    hc.max_body = o.max_body;
-    http_ = std::make_unique<HttpService>(*store_, hc, [this] { pool_->notify(); }, o.worker_count);
-    port_ = http_->bind();
-    if (o.workers) pool_->start();
-    thread_ = std::thread([this] { http_->listen(); });
-  }
-  ~TestServer() {
-    http_->stop();
-    thread_.join();
-    pool_->stop();
-  }
-  int port() const { return port_; }
-  httplib::Client client() const {
-    httplib::Client c("127.0.0.1", port_);
-    c.set_read_timeout(30, 0);
-    return c;
-  }
-  Store& store() { return *store_; }
-  const TempDir& dir() const { return dir_; }
-
- private:
-  TempDir dir_;
-  SystemClock clock_;
-  std::unique_ptr<DataDir> data_;
-  std::unique_ptr<Store> store_;
-  PosixLauncher launcher_{50};
-  std::unique_ptr<Hdf5ResultWriter> writer_;
-  std::unique_ptr<WorkerPool> pool_;
-  std::unique_ptr<HttpService> http_;
-  std::thread thread_;
-  int port_ = -1;
-};
 
 std::string case_text(const std::string& name) {
   return ccmpd::test::read_file(ccmpd::test::source_path("jobs/bar1d/" + name + ".json"));

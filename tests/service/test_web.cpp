@@ -17,6 +17,7 @@
 #include "service.hpp"
 #include "store.hpp"
 #include "test_support.hpp"
+#include "service_fixture.hpp"
 #include "worker.hpp"
 
 using namespace ccmpd::server;
@@ -25,54 +26,19 @@ using nlohmann::json;
 
 namespace {
 
-class WebServer {
+/// workers = 0: no pool (jobs stay queued).
+class WebServer : public ccmpd::test::InProcessService {
  public:
-  explicit WebServer(int workers = 0) {
-    data_ = std::move(*DataDir::open(dir_ / "data"));
-    store_ = std::move(*Store::open(data_->db_path(), clock_));
-    writer_ = std::make_unique<Hdf5ResultWriter>(data_->results_dir());
-    WorkerConfig wc;
-    wc.work_dir = data_->work_dir();
-    wc.engine = CCMPD_BINARY;
-    wc.lease_s = 10;
-    wc.heartbeat_s = 0.5;
-    wc.limits.wall_s = 120;
-#if defined(__SANITIZE_ADDRESS__)
-    wc.limits.memory_bytes = 0;  // ASan reserves terabytes of address space
-#else
-    wc.limits.memory_bytes = std::size_t(2) << 30;
-#endif
-    if (workers > 0) pool_ = std::make_unique<WorkerPool>(data_->db_path(), launcher_, *writer_, clock_, wc, workers, "web");
-    HttpConfig hc;
-    hc.port = 0;
-    http_ = std::make_unique<HttpService>(*store_, hc, [this] { if (pool_) pool_->notify(); }, workers);
-    port_ = http_->bind();
-    if (pool_) pool_->start();
-    thread_ = std::thread([this] { http_->listen(); });
-  }
-  ~WebServer() {
-    http_->stop();
-    thread_.join();
-    if (pool_) pool_->stop();
-  }
-  httplib::Client client() const {
-    httplib::Client c("127.0.0.1", port_);
-    c.set_read_timeout(30, 0);
-    return c;
-  }
-  Store& store() { return *store_; }
+  explicit WebServer(int workers = 0) : InProcessService(options(workers)) {}
 
  private:
-  TempDir dir_;
-  SystemClock clock_;
-  std::unique_ptr<DataDir> data_;
-  std::unique_ptr<Store> store_;
-  PosixLauncher launcher_{50};
-  std::unique_ptr<Hdf5ResultWriter> writer_;
-  std::unique_ptr<WorkerPool> pool_;
-  std::unique_ptr<HttpService> http_;
-  std::thread thread_;
-  int port_ = -1;
+  static ccmpd::test::ServiceOptions options(int workers) {
+    ccmpd::test::ServiceOptions o;
+    o.start_workers = workers > 0;
+    o.worker_count = workers;
+    o.owner = "web";
+    return o;
+  }
 };
 
 json get_json(httplib::Client& c, const std::string& path, int expect = 200) {
