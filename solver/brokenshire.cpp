@@ -15,24 +15,13 @@
 #include "mesh3d.hpp"
 #include "pddo.hpp"
 #include "sparse_solver.hpp"
+#include "stepped_run.hpp"
 
 namespace ccmpd::brokenshire {
 
 using nlohmann::json;
 
 namespace {
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
-const json& object_or_empty(const json& d, const char* key) {
-  static const json empty = json::object();
-  return d.contains(key) && d[key].is_object() ? d[key] : empty;
-}
-
-std::array<double, 3> vec3(const json& d, const char* key, std::array<double, 3> fallback) {
-  if (!d.contains(key)) return fallback;
-  return {d[key][0].get<double>(), d[key][1].get<double>(), d[key][2].get<double>()};
-}
 
 double dist2(const std::array<double, 3>& a, const std::array<double, 3>& b) {
   return (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]);
@@ -48,8 +37,8 @@ Params params_from_spec(const Spec& spec) {
   p.dx = disc.dx;
   p.delta = disc.horizon;
   const json& mesh = object_or_empty(d, "mesh");
-  p.core_min = vec3(mesh, "core_min", {std::max(0.0, 0.5 * L - W), 0.0, 0.0});
-  p.core_max = vec3(mesh, "core_max", {std::min(L, 0.5 * L + W), W, H});
+  p.core_min = point_or<3>(mesh, "core_min", {std::max(0.0, 0.5 * L - W), 0.0, 0.0});
+  p.core_max = point_or<3>(mesh, "core_max", {std::min(L, 0.5 * L + W), W, H});
   p.growth = mesh.value("growth", 1.2);
   p.h_max = mesh.value("h_max", 4.0 * p.dx);
   const json& notch = object_or_empty(d, "notch");
@@ -58,10 +47,10 @@ Params params_from_spec(const Spec& spec) {
   p.notch_depth = notch.value("depth", 0.025);
   p.notch_width = notch.value("width", 0.005);
   const json& c = object_or_empty(d, "corners");
-  p.corner[0] = vec3(c, "A", {L, W, 0.0});
-  p.corner[1] = vec3(c, "B", {L, 0.0, 0.0});
-  p.corner[2] = vec3(c, "C", {0.0, 0.0, 0.0});
-  p.corner[3] = vec3(c, "D", {0.0, W, 0.0});
+  p.corner[0] = point_or<3>(c, "A", {L, W, 0.0});
+  p.corner[1] = point_or<3>(c, "B", {L, 0.0, 0.0});
+  p.corner[2] = point_or<3>(c, "C", {0.0, 0.0, 0.0});
+  p.corner[3] = point_or<3>(c, "D", {0.0, W, 0.0});
   const json& load = object_or_empty(d, "loading");
   p.final_displacement = load.value("final_displacement", 0.001);
   p.steps = static_cast<int>(load.value("steps", 7000.0));
@@ -79,15 +68,7 @@ Params params_from_spec(const Spec& spec) {
   p.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
   p.solver_tolerance = so.value("tolerance", 1e-10);
   p.max_iterations = static_cast<int>(so.value("max_iterations", 5000.0));
-  const json& sn = object_or_empty(d, "snapshots");
-  std::set<int> steps;
-  if (sn.contains("steps"))
-    for (const auto& v : sn["steps"]) steps.insert(static_cast<int>(v.get<double>()));
-  const int every = static_cast<int>(sn.value("every", static_cast<double>(std::max(1, p.steps / 7))));
-  if (every > 0)
-    for (int s = every; s <= p.steps; s += every) steps.insert(s);
-  steps.insert(p.steps);
-  p.snapshot_steps.assign(steps.begin(), steps.end());
+  p.snapshot_steps = snapshot_steps(d, p.steps, 7);
   return p;
 }
 

@@ -13,6 +13,7 @@
 #include "pddo.hpp"
 #include "sparse_solver.hpp"
 #include "stability.hpp"
+#include "stepped_run.hpp"
 #include "woodbury.hpp"
 
 namespace ccmpd::three_point_bending {
@@ -20,18 +21,6 @@ namespace ccmpd::three_point_bending {
 using nlohmann::json;
 
 namespace {
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
-std::array<double, 2> point(const json& d, const char* key, std::array<double, 2> fallback) {
-  if (!d.contains(key)) return fallback;
-  return {d[key][0].get<double>(), d[key][1].get<double>()};
-}
-
-const json& object_or_empty(const json& d, const char* key) {
-  static const json empty = json::object();
-  return d.contains(key) && d[key].is_object() ? d[key] : empty;
-}
 
 double grid_extent(const Spec& spec, int axis) {
   const auto g = UniformGrid::make(2, spec.size, spec.dx);
@@ -44,9 +33,9 @@ Params params_from_spec(const Spec& spec) {
   const json& d = spec.doc;
   const double Lx = grid_extent(spec, 0), Ly = grid_extent(spec, 1);
   const json& sup = object_or_empty(d, "supports");
-  p.A = point(sup, "A", {0.0, 0.0});
-  p.B = point(sup, "B", {Lx, 0.0});
-  p.C = point(sup, "C", {0.5 * spec.size[0], Ly});
+  p.A = point_or<2>(sup, "A", {0.0, 0.0});
+  p.B = point_or<2>(sup, "B", {Lx, 0.0});
+  p.C = point_or<2>(sup, "C", {0.5 * spec.size[0], Ly});
   const json& load = object_or_empty(d, "loading");
   p.final_displacement = load.value("final_displacement", 0.012);
   p.steps = static_cast<int>(load.value("steps", 1000.0));
@@ -67,15 +56,7 @@ Params params_from_spec(const Spec& spec) {
   p.update = mode == "gmres" ? UpdateMode::gmres : mode == "refactorize" ? UpdateMode::refactorize : UpdateMode::woodbury;
   p.update_rank = static_cast<int>(fr.value("update_rank", 600.0));
   p.update_new_rows = static_cast<int>(fr.value("update_new_rows", 0.0));
-  const json& sn = object_or_empty(d, "snapshots");
-  std::set<int> steps;
-  if (sn.contains("steps"))
-    for (const auto& v : sn["steps"]) steps.insert(static_cast<int>(v.get<double>()));
-  const int every = static_cast<int>(sn.value("every", static_cast<double>(std::max(1, p.steps / 10))));
-  if (every > 0)
-    for (int s = every; s <= p.steps; s += every) steps.insert(s);
-  steps.insert(p.steps);
-  p.snapshot_steps.assign(steps.begin(), steps.end());
+  p.snapshot_steps = snapshot_steps(d, p.steps, 10);
   return p;
 }
 
