@@ -463,6 +463,9 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         model.kind = switch_nodes(model, model.kind, has_broken, allowed, P.delta, blocked);
         blocked_total = std::max(blocked_total, blocked);
         if (growth_start < 0) growth_start = step;
+        progress.report(static_cast<double>(step - 1) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) +
+                                                                      ", break event " + std::to_string(events) + ": broken " +
+                                                                      std::to_string(broken_pairs));
         changed = changed_since_s2 = true;
         continue;
       }
