@@ -103,13 +103,45 @@ TEST(Http, HealthSchemaAndOpenApi) {
   EXPECT_EQ(doc["openapi"].get<std::string>().substr(0, 2), "3.");
   for (const char* path : {"/v1/jobs", "/v1/jobs/{id}", "/v1/jobs/{id}/history", "/v1/jobs/{id}/cancel",
                            "/v1/jobs/{id}/result.h5", "/v1/studies", "/v1/studies/{id}", "/v1/studies/{id}/report",
-                           "/v1/studies/{id}/cancel", "/v1/health", "/v1/schemas/spec", "/v1/openapi.json"})
+                           "/v1/studies/{id}/cancel", "/v1/health", "/v1/schemas/spec", "/v1/openapi.json", "/v1/studies/{id}/snapshot",
+                           "/v1/baselines", "/v1/baselines/{name}", "/v1/comparisons", "/v1/comparisons/{id}"})
     EXPECT_TRUE(doc["paths"].contains(path)) << path;
   auto missing = c.Get("/v1/nothing");
   ASSERT_TRUE(missing);
   EXPECT_EQ(missing->status, 404);
   EXPECT_EQ(missing->get_header_value("Content-Type"), "application/problem+json");
   EXPECT_EQ(body_of(missing)["status"], 404);
+}
+
+// The API description and the server agree: every method of every path in openapi.json reaches a
+// handler of its own (unknown ids give that handler's 404 or 422, never the fallback "no such
+// resource"), and a route the document lacks does fall back.
+TEST(Http, EveryOpenApiOperationHasARoute) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  auto api = c.Get("/v1/openapi.json");
+  ASSERT_TRUE(api);
+  const json doc = body_of(api);
+  int operations = 0;
+  for (const auto& [path, item] : doc["paths"].items()) {
+    std::string url = path;
+    for (const auto& [from, to] : std::vector<std::pair<std::string, std::string>>{{"{id}", "999"}, {"{name}", "no-such-baseline"}})
+      if (auto k = url.find(from); k != std::string::npos) url.replace(k, from.size(), to);
+    for (const auto& [method, op] : item.items()) {
+      if (method == "parameters") continue;
+      ++operations;
+      httplib::Result r = method == "get"      ? c.Get(url.c_str())
+                          : method == "delete" ? c.Delete(url.c_str())
+                                               : c.Post(url.c_str(), "{}", "application/json");
+      ASSERT_TRUE(r) << method << " " << url;
+      const std::string detail = r->body.find("no such resource") != std::string::npos ? "fallback" : "handler";
+      EXPECT_EQ(detail, "handler") << method << " " << url << " -> " << r->status << " " << r->body.substr(0, 200);
+    }
+  }
+  EXPECT_GE(operations, 24);
+  auto undocumented = c.Post("/v1/baselines/x/promote", "{}", "application/json");
+  ASSERT_TRUE(undocumented);
+  EXPECT_NE(undocumented->body.find("no such resource"), std::string::npos);
 }
 
 TEST(Http, SubmitPollResultAndHdf5) {
