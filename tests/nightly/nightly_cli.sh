@@ -42,14 +42,30 @@ PY
 [ -s "$tmp/r/latest.html" ] || fail "no HTML report"
 grep -q "<svg" "$tmp/r/latest.html" || fail "no plots in the HTML report"
 
+# 2b. --promote after a pass moves the baseline to this run's studies.
+"$ccmpd" nightly --baseline main --suite "$tmp/suite/nightly.json" --data "$tmp/d" -q --report-dir "$tmp/r" --promote >"$tmp/np.json" || fail "--promote rerun should pass"
+"$ccmpd" baseline list --data "$tmp/d" >"$tmp/bl.json" || fail "baseline list after --promote"
+python3 - "$tmp/np.json" "$tmp/bl.json" <<'PY' || fail "--promote did not move the baseline"
+import json, sys
+n = json.load(open(sys.argv[1])); b = json.load(open(sys.argv[2]))["baselines"][0]
+assert n["verdict"] == "pass", n
+ids = sorted(str(s.get("id", s)) if isinstance(s, dict) else str(s) for s in b["studies"])
+assert ids == sorted(str(c) for c in n["candidate"]), (ids, n["candidate"])
+assert b["description"].startswith("nightly --promote"), b["description"]
+PY
+cp "$tmp/bl.json" "$tmp/bl_before.json"
+
 # 3. Change the load scale a of table 2 by 1e-3: sum_F moves (linear in a), e_r does not.
 python3 - "$tmp/suite/studies/table2.json" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1])); s["base"]["displacement"]["params"]["a"] *= 1.001
 json.dump(s, open(sys.argv[1], "w"))
 PY
-"$ccmpd" nightly --baseline main --suite "$tmp/suite/nightly.json" --data "$tmp/d" -q --report-dir "$tmp/r" >"$tmp/n2.json"
+"$ccmpd" nightly --baseline main --suite "$tmp/suite/nightly.json" --data "$tmp/d" -q --report-dir "$tmp/r" --promote >"$tmp/n2.json"
 [ $? -eq 1 ] || fail "an accuracy regression should exit 1"
+# --promote leaves the baseline alone when the comparison fails.
+"$ccmpd" baseline list --data "$tmp/d" >"$tmp/bl_after.json" || fail "baseline list after a failed --promote"
+python3 -c 'import json,sys; a=json.load(open(sys.argv[1]))["baselines"][0]; b=json.load(open(sys.argv[2]))["baselines"][0]; assert a["studies"] == b["studies"] and a["description"] == b["description"], (a, b)' "$tmp/bl_before.json" "$tmp/bl_after.json" || fail "a failed --promote moved the baseline"
 python3 - "$tmp/r/latest.json" <<'PY' || fail "regression report"
 import json, sys
 c = json.load(open(sys.argv[1]))
