@@ -18,6 +18,7 @@
 #include <sys/mman.h>
 #endif
 
+#include "block_row.hpp"
 #include "bond_law.hpp"
 #include "coupling.hpp"
 #include "expression.hpp"
@@ -280,16 +281,7 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> assemble_stiffness(const Model& m) 
       *pos = diag;
       return;
     }
-    std::sort(row.begin(), row.end(), [](const Entry& a, const Entry& b) { return a.q < b.q; });
-    std::size_t out = 0;
-    for (std::size_t k = 0; k < row.size(); ++k) {
-      if (out > 0 && row[out - 1].q == row[k].q) {
-        for (int t = 0; t < 4; ++t) row[out - 1].b[t] += row[k].b[t];
-      } else {
-        row[out++] = row[k];
-      }
-    }
-    row.resize(out);
+    sort_and_merge_blocks(row);
   };
   // Pass 1: distinct nodes per row (2 dof rows per node, 2 columns per distinct node).
   const auto nx = static_cast<long>(m.nx()), ny = static_cast<long>(m.ny());

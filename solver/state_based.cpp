@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "block_row.hpp"
 #include "coupling.hpp"
 #include "q4_element.hpp"
 
@@ -236,16 +237,7 @@ double node_energy_density(const Model& m, const std::vector<double>& u, std::si
 void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row) {
   row.clear();
   visit_row(m, p, [&](std::size_t q, double b00, double b01, double b10, double b11) { row.push_back({q, {b00, b01, b10, b11}}); });
-  std::sort(row.begin(), row.end(), [](const RowBlock& a, const RowBlock& b) { return a.q < b.q; });
-  std::size_t out = 0;
-  for (std::size_t k = 0; k < row.size(); ++k) {
-    if (out > 0 && row[out - 1].q == row[k].q) {
-      for (int t = 0; t < 4; ++t) row[out - 1].b[t] += row[k].b[t];
-    } else {
-      row[out++] = row[k];
-    }
-  }
-  row.resize(out);
+  sort_and_merge_blocks(row);
 }
 
 CsrMatrix assemble(const Model& m) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <map>
 
+#include "block_row.hpp"
 #include "coupling.hpp"
 #include "hex8_element.hpp"
 
@@ -296,16 +297,7 @@ struct Entry {
 void gather(const Model& m, std::size_t p, std::vector<Entry>& row) {
   row.clear();
   visit_row(m, p, [&](std::size_t q, const Block& b) { row.push_back({q, b}); });
-  std::sort(row.begin(), row.end(), [](const Entry& a, const Entry& b) { return a.q < b.q; });
-  std::size_t out = 0;
-  for (std::size_t k = 0; k < row.size(); ++k) {
-    if (out > 0 && row[out - 1].q == row[k].q) {
-      for (std::size_t t = 0; t < 9; ++t) row[out - 1].b[t] += row[k].b[t];
-    } else {
-      row[out++] = row[k];
-    }
-  }
-  row.resize(out);
+  sort_and_merge_blocks(row);
 }
 
 }  // namespace
