@@ -20,6 +20,18 @@ using sql::fail_sql;
 using sql::Stmt;
 using sql::Tx;
 
+constexpr const char* kStudyColumns = "id, hash, doc, mode, created_at";
+
+StudyRow read_study(const Stmt& s) {
+  StudyRow r;
+  r.id = s.i64(0);
+  r.hash = s.text(1);
+  r.doc = s.js(2);
+  r.mode = s.text(3);
+  r.created_at = s.f64(4);
+  return r;
+}
+
 constexpr const char* kJobColumns =
     "j.id, j.spec_hash, j.spec, j.scene, j.status, j.attempts, j.max_attempts, j.progress, j.stage, j.error, "
     "j.lease_owner, j.lease_expires, j.created_at, j.started_at, j.finished_at";
@@ -264,31 +276,17 @@ std::vector<JobRow> Store::jobs(const JobFilter& f) {
 
 std::optional<StudyRow> Store::study(std::int64_t id) {
   std::lock_guard lock(mutex_);
-  Stmt s(db_, "SELECT id, hash, doc, mode, created_at FROM studies WHERE id = ?1");
+  Stmt s(db_, (std::string("SELECT ") + kStudyColumns + " FROM studies WHERE id = ?1").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
-  StudyRow r;
-  r.id = s.i64(0);
-  r.hash = s.text(1);
-  r.doc = s.js(2);
-  r.mode = s.text(3);
-  r.created_at = s.f64(4);
-  return r;
+  return read_study(s);
 }
 
 std::vector<StudyRow> Store::studies() {
   std::lock_guard lock(mutex_);
-  Stmt s(db_, "SELECT id, hash, doc, mode, created_at FROM studies ORDER BY id DESC");
+  Stmt s(db_, (std::string("SELECT ") + kStudyColumns + " FROM studies ORDER BY id DESC").c_str());
   std::vector<StudyRow> out;
-  while (s.step()) {
-    StudyRow r;
-    r.id = s.i64(0);
-    r.hash = s.text(1);
-    r.doc = s.js(2);
-    r.mode = s.text(3);
-    r.created_at = s.f64(4);
-    out.push_back(std::move(r));
-  }
+  while (s.step()) out.push_back(read_study(s));
   return out;
 }
 
