@@ -15,18 +15,14 @@
 
 #include "expression.hpp"
 #include "plate2d.hpp"
+#include "bench_support.hpp"
 #include "run.hpp"
 #include "spec.hpp"
 
 using namespace ccmpd;
-using Clock = std::chrono::steady_clock;
-
-static double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-static double peak_rss_mb() {
-  rusage ru{};
-  getrusage(RUSAGE_SELF, &ru);
-  return static_cast<double>(ru.ru_maxrss) / 1024.0;
-}
+using bench::Clock;
+using bench::peak_rss_mb;
+using bench::since;
 
 int main(int argc, char** argv) {
   std::string path = std::string(CCMPD_SOURCE_DIR) + "/jobs/plate2d/case_II_m8_delta_0p1875.json";

@@ -12,20 +12,16 @@
 
 #include "constraints.hpp"
 #include "output.hpp"
+#include "bench_support.hpp"
 #include "run.hpp"
 #include "spec.hpp"
 #include "sparse_solver.hpp"
 #include "state_based.hpp"
 
 using namespace ccmpd;
-using Clock = std::chrono::steady_clock;
-
-static double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-static double peak_rss_mb() {
-  rusage ru{};
-  getrusage(RUSAGE_SELF, &ru);
-  return static_cast<double>(ru.ru_maxrss) / 1024.0;
-}
+using bench::Clock;
+using bench::peak_rss_mb;
+using bench::since;
 
 class ErrProgress final : public Progress {
  public:
