@@ -424,6 +424,11 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
     int breaks_step = 0, solves_step = 0;
     while (true) {
       if (changed) {
+        // A solve of the full model takes minutes: say which one runs.
+        progress.report(static_cast<double>(step - 1) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) +
+                                                                      ": solving (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ", " +
+                                                                      std::to_string(3 * n) + " dofs, " + std::to_string(nodes_of(model.kind).size()) +
+                                                                      " PD nodes)");
         if (auto e = solve_unit(model, bc, s1, assemble_s)) return *e;
         ++solves_step;
         const auto tc = Clock::now();
@@ -485,6 +490,8 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       lps3d::Model m2 = model;
       m2.kind = kind2;
       s2.u_free = s1.u_free;  // warm start (iterative)
+      progress.report(static_cast<double>(step - 1) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) +
+                                                                    ": solving the scheme 2 typing (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ")");
       if (auto e = solve_unit(m2, bc, s2, assemble_s)) return *e;
       changed_since_s2 = false;
     }
