@@ -62,7 +62,7 @@ Params params_from_spec(const Spec& spec) {
   p.seed_radius = fr.value("seed_radius", 2.0 * p.delta);
   p.seed_fraction = fr.value("seed_fraction", 0.5);
   p.scheme2 = fr.value("scheme2", true);
-  p.update_iterations = static_cast<int>(fr.value("update_iterations", 20.0));
+  p.update_iterations = fr.value("update", std::string("gmres")) == "refactorize" ? 0 : static_cast<int>(fr.value("update_iterations", 20.0));
   const json& so = object_or_empty(d, "solver");
   p.solver = so.value("type", std::string("direct")) == "bicgstab" ? SolverKind::bicgstab : SolverKind::direct;
   p.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
@@ -171,6 +171,13 @@ std::vector<Error> check(const Spec& spec) {
   if (spec.pd_model.type != PdModelType::state_based)
     errors.push_back({"/pd_model/type", "brokenshire uses the linearized state-based model: set \"state_based\""});
   const json& d = spec.doc;
+  // The Woodbury row update is the 2D scene's (its rows come from lps::assemble_row); here a
+  // changed K is solved by GMRES on the last LU (update_iterations) or refactorized.
+  const json& fr = object_or_empty(d, "fracture");
+  if (fr.contains("update") && fr["update"] == "woodbury")
+    errors.push_back({"/fracture/update", "brokenshire has no Woodbury update: use \"gmres\" (GMRES on the last LU, fracture.update_iterations) or \"refactorize\""});
+  for (const char* k : {"update_rank", "update_new_rows"})
+    if (fr.contains(k)) errors.push_back({std::string("/fracture/") + k, "applies to fracture.update \"woodbury\", which brokenshire does not have"});
   const bool has_s0 = d.contains("fracture") && d["fracture"].contains("s0");
   if (!d["material"].contains("G0") && !has_s0)
     errors.push_back({"/material/G0", "brokenshire needs the fracture energy G0 (or fracture.s0)"});
