@@ -61,7 +61,7 @@ struct Result {
   std::vector<double> node_out_of_balance;  // dim values per node: share of sum F (plate2d); may be empty
   std::vector<int> node_kind;       // 0 FEM, 1 PD
   std::vector<FieldSnapshot> snapshots;  // per-step node fields for the HDF5 run file (crack scenes)
-  std::vector<long long> cells;          // 4 node indices per quad cell (XDMF topology); may be empty
+  std::vector<long long> cells;          // node indices per cell for the run file: 4 per quad (2D), 8 per hexahedron (3D, VTK order); may be empty
 };
 
 /// The result document: the contract's keys plus the resolved spec, its SHA-256 and the code version.
