@@ -225,7 +225,7 @@ namespace {
 // warm-started from the previous solution.
 class ReducedSolver {
  public:
-  explicit ReducedSolver(const Params& p) : P_(p) {}
+  ReducedSolver(const Params& p, Progress& progress) : P_(p), progress_(progress) {}
   // Solves Kff x = b; x holds the initial guess on entry (iterative) and the solution on exit.
   std::optional<std::vector<Error>> solve(const CsrMatrix& Kff, const std::vector<double>& b, std::vector<double>& x) {
     if (P_.solver == SolverKind::direct) {
@@ -267,22 +267,14 @@ class ReducedSolver {
       bool ok = false;
       if (P_.preconditioner == Preconditioner::jacobi) {
         Eigen::BiCGSTAB<CsrMatrix, Eigen::DiagonalPreconditioner<double>> s;
-        s.setTolerance(P_.solver_tolerance);
-        s.setMaxIterations(P_.max_iterations);
         s.compute(Kff);
-        X = s.solveWithGuess(B, X0);
-        it = static_cast<int>(s.iterations());
-        ok = s.info() == Eigen::Success;
+        ok = iterate(s, B, X0, X, it);
       } else {
         Eigen::BiCGSTAB<CsrMatrix, Eigen::IncompleteLUT<double>> s;
-        s.setTolerance(P_.solver_tolerance);
-        s.setMaxIterations(P_.max_iterations);
         s.preconditioner().setDroptol(1e-4);
         s.preconditioner().setFillfactor(10);
         s.compute(Kff);
-        X = s.solveWithGuess(B, X0);
-        it = static_cast<int>(s.iterations());
-        ok = s.info() == Eigen::Success;
+        ok = iterate(s, B, X0, X, it);
       }
       x.assign(X.data(), X.data() + X.size());
       last_residual = relative_residual(Kff, x, b);
@@ -298,13 +290,36 @@ class ReducedSolver {
     ++solves;
     return std::nullopt;
   }
+  double progress_fraction = 0.0;  // the run's fraction done, for the progress lines of long solves
   double factor_s = 0, solve_s = 0, last_residual = 0, worst_residual = 0;
   int last_iterations = 0, factorizations = 0, solves = 0, updates = 0;
   long long total_iterations = 0, update_iterations = 0;
 
  private:
   const Params& P_;
-  SparseLU lu_{SolverOptions{1e-15, 3, true}};  // refine to rounding: e_r (91) of a pure-FEM model must be ~1e-13
+  Progress& progress_;
+  SparseLU lu_{SolverOptions{1e-15, 3, true}};
+
+  // BiCGSTAB in rounds of kRound iterations, each restarted from the last iterate, so that a long
+  // cold solve of the full model reports its residual and can be cancelled. A restart discards the
+  // Krylov recurrence (rounds of 500 tripled the iterations of the coarse model's cold solve, 882
+  // unrestarted), so the rounds are long: solves below kRound iterations are not restarted.
+  static constexpr int kRound = 5000;
+  template <class Solver>
+  bool iterate(Solver& s, const Eigen::VectorXd& B, const Eigen::VectorXd& X0, Eigen::VectorXd& X, int& it) {
+    X = X0;
+    it = 0;
+    s.setTolerance(P_.solver_tolerance);
+    while (it < P_.max_iterations) {
+      s.setMaxIterations(std::min(kRound, P_.max_iterations - it));
+      X = s.solveWithGuess(B, X);
+      it += static_cast<int>(s.iterations());
+      if (s.info() == Eigen::Success) return true;
+      if (s.iterations() == 0 || progress_.cancel_requested()) return false;
+      progress_.report(progress_fraction, "BiCGSTAB: " + std::to_string(it) + " iterations, relative residual " + format_number(s.error()));
+    }
+    return false;
+  }  // refine to rounding: e_r (91) of a pure-FEM model must be ~1e-13
 };
 
 // One typing's operator and its solution for the unit load (u_z(A) = -1): K (unconstrained, kept),
@@ -313,7 +328,7 @@ struct UnitSolution {
   CsrMatrix K;
   ConstrainedSystem sys;
   std::vector<double> u, F, u_free;
-  explicit UnitSolution(const Params& p) : solver(p) {}
+  UnitSolution(const Params& p, Progress& progress) : solver(p, progress) {}
   ReducedSolver solver;
 };
 
@@ -413,7 +428,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
 
   Result r;
   double assemble_s = 0, check_s = 0, post_s = 0;
-  UnitSolution s1(P), s2(P);
+  UnitSolution s1(P, progress), s2(P, progress);
   std::vector<std::uint8_t> has_broken(n, 0);
   std::vector<NodeKind> kind2 = model.kind;
   bool seeded = false, changed = true, changed_since_s2 = true, stopped = false;
@@ -436,6 +451,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                                                                       ": solving (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ", " +
                                                                       std::to_string(3 * n) + " dofs, " + std::to_string(nodes_of(model.kind).size()) +
                                                                       " PD nodes)");
+        s1.solver.progress_fraction = static_cast<double>(step - 1) / P.steps;
         if (auto e = solve_unit(model, bc, s1, assemble_s)) return *e;
         ++solves_step;
         const auto tc = Clock::now();
@@ -499,6 +515,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       s2.u_free = s1.u_free;  // warm start (iterative)
       progress.report(static_cast<double>(step - 1) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) +
                                                                     ": solving the scheme 2 typing (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ")");
+      s2.solver.progress_fraction = static_cast<double>(step - 1) / P.steps;
       if (auto e = solve_unit(m2, bc, s2, assemble_s)) return *e;
       changed_since_s2 = false;
     }
