@@ -50,6 +50,19 @@ std::vector<double> fresh_solve(const Dense& A, const std::vector<double>& b) {
   return *x;
 }
 
+// A0 (dense, for references), its CSR and LU: what every test starts from.
+struct Factorized {
+  Dense A0;
+  CsrMatrix K0;
+  SparseLU lu;
+  Factorized(int n, unsigned seed) {
+    std::mt19937 rng(seed);
+    A0 = base_matrix(n, rng);
+    K0 = to_csr(A0);
+    EXPECT_TRUE(lu.factorize(K0));
+  }
+};
+
 double max_rel_diff(const std::vector<double>& a, const std::vector<double>& b) {
   double d = 0, s = 0;
   for (std::size_t i = 0; i < a.size(); ++i) {
@@ -61,14 +74,12 @@ double max_rel_diff(const std::vector<double>& a, const std::vector<double>& b) 
 }  // namespace
 
 TEST(Woodbury, ChangedRowsSolveLikeAFreshFactorization) {
-  std::mt19937 rng(7);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
   const int n = 400;
-  const Dense A0 = base_matrix(n, rng);
-  const CsrMatrix K0 = to_csr(A0);
-  SparseLU lu;
-  ASSERT_TRUE(lu.factorize(K0));
-  WoodburyRowUpdate upd(lu, K0, 64);
+  Factorized f(n, 7);
+  const Dense& A0 = f.A0;
+  WoodburyRowUpdate upd(f.lu, f.K0, 64);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<double> b(n);
   for (auto& v : b) v = u(rng);
 
@@ -112,12 +123,8 @@ TEST(Woodbury, ChangedRowsSolveLikeAFreshFactorization) {
 }
 
 TEST(Woodbury, RefusesRowsBeyondItsRank) {
-  std::mt19937 rng(3);
-  const Dense A0 = base_matrix(50, rng);
-  const CsrMatrix K0 = to_csr(A0);
-  SparseLU lu;
-  ASSERT_TRUE(lu.factorize(K0));
-  WoodburyRowUpdate upd(lu, K0, 2);
+  Factorized f(50, 3);
+  WoodburyRowUpdate upd(f.lu, f.K0, 2);
   SparseRow d{{0}, {1.0}};
   EXPECT_TRUE(upd.set_row(3, d));
   EXPECT_TRUE(upd.set_row(9, d));
@@ -130,13 +137,10 @@ TEST(Woodbury, RefusesRowsBeyondItsRank) {
 }
 
 TEST(Woodbury, ReportsASingularChangedMatrix) {
-  std::mt19937 rng(5);
   const int n = 60;
-  const Dense A0 = base_matrix(n, rng);
-  const CsrMatrix K0 = to_csr(A0);
-  SparseLU lu;
-  ASSERT_TRUE(lu.factorize(K0));
-  WoodburyRowUpdate upd(lu, K0, 8);
+  Factorized f(n, 5);
+  const Dense& A0 = f.A0;
+  WoodburyRowUpdate upd(f.lu, f.K0, 8);
   Dense A = A0;
   A.row(10) = A0.row(20);  // two equal rows
   ASSERT_TRUE(upd.set_row(10, row_delta(A, A0, 10)));
