@@ -146,16 +146,10 @@ describe('ccmpd dashboard', () => {
     await page.screenshot({path: path.join(SHOTS, 'job-plate2d.png'), fullPage: true});
   });
 
-  it('crack run: per-step e_r of scheme 1 and scheme 2', async (t) => {
+  it('crack run: per-step e_r of scheme 1 and scheme 2', async () => {
     const {body: job} = await api(`/v1/jobs/${CRACK}`);
-    // Known service bug (reported with issue 6): the stored spec has every number as a double
-    // (solver/spec.cpp normalise_numbers), and the engine's schema then refuses the integer keys
-    // of three_point_bending (/loading/steps, ...), so no crack run succeeds through the service.
-    // Skip on exactly that failure, fail on any other.
-    if (job.status === 'failed' && /Value type not permitted by 'type' constraint/.test(job.error || '')) {
-      t.skip(`crack run refused by the service's number normalisation: ${job.error.split('\n')[0]}`);
-      return;
-    }
+    // A crack run through the service (its resolved spec keeps integral numbers integers, so the
+    // engine's schema accepts /loading/steps and the other integer keys).
     assert.equal(job.status, 'succeeded', job.error);
     const {body: hist} = await api(`/v1/jobs/${CRACK}/history`);
     assert.ok(hist.history.length > 0);
