@@ -29,7 +29,7 @@ const Spec& coarse_spec() {
 
 }  // namespace
 
-TEST(Brokenshire, PureFemStepsBalanceToRounding) {
+static void PureFemStepsBalanceToRounding() {
   const Result& r = coarse();
   ASSERT_FALSE(r.history.empty());
   int pure = 0;
@@ -47,7 +47,7 @@ TEST(Brokenshire, PureFemStepsBalanceToRounding) {
   EXPECT_LT(pure, static_cast<int>(r.history.size())) << "the PD region was never seeded";
 }
 
-TEST(Brokenshire, CrackGrowsFromTheNotch) {
+static void CrackGrowsFromTheNotch() {
   const Result& r = coarse();
   const auto P = brokenshire::params_from_spec(coarse_spec());
   ASSERT_GT(r.extra["broken_bonds"].get<double>(), 0.0) << "no bond broke";
@@ -85,7 +85,7 @@ TEST(Brokenshire, CrackGrowsFromTheNotch) {
                   h["pd_nodes"].get<double>(), h["pd_nodes_scheme2"].get<double>(), h["solves"].get<double>());
 }
 
-TEST(Brokenshire, ReactionsBalanceWithinErAndCouplingErrorIsSmall) {
+static void ReactionsBalanceWithinErAndCouplingErrorIsSmall() {
   const Result& r = coarse();
   int s2_below = 0, coupled = 0;
   for (const auto& h : r.history) {
@@ -114,7 +114,7 @@ TEST(Brokenshire, ReactionsBalanceWithinErAndCouplingErrorIsSmall) {
               coupled);
 }
 
-TEST(Brokenshire, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
+static void SwitchingAddsPdNodesOnlyNearBrokenBonds() {
   const Result& r = coarse();
   const auto P = brokenshire::params_from_spec(coarse_spec());
   ASSERT_FALSE(r.snapshots.empty());
@@ -148,6 +148,27 @@ TEST(Brokenshire, SwitchingAddsPdNodesOnlyNearBrokenBonds) {
     }
     prev_pd = pd;
     prev_b = b;
+  }
+}
+
+// One test for the four checks of the coarse CI run: ctest runs every gtest case in its own
+// process, so four cases would run the 70 s model four times.
+TEST(Brokenshire, CoarseRun) {
+  {
+    SCOPED_TRACE("pure-FEM steps balance to rounding");
+    PureFemStepsBalanceToRounding();
+  }
+  {
+    SCOPED_TRACE("the crack grows from the notch");
+    CrackGrowsFromTheNotch();
+  }
+  {
+    SCOPED_TRACE("reactions balance within e_r, coupling error small");
+    ReactionsBalanceWithinErAndCouplingErrorIsSmall();
+  }
+  {
+    SCOPED_TRACE("switching adds PD nodes only near broken bonds");
+    SwitchingAddsPdNodesOnlyNearBrokenBonds();
   }
 }
 
