@@ -20,9 +20,7 @@
 #include "spec.hpp"
 
 using namespace ccmpd;
-using bench::Clock;
 using bench::peak_rss_mb;
-using bench::since;
 
 int main(int argc, char** argv) {
   std::string path = std::string(CCMPD_SOURCE_DIR) + "/jobs/plate2d/case_II_m8_delta_0p1875.json";
@@ -49,7 +47,7 @@ int main(int argc, char** argv) {
   for (int k = 0; k < repeat; ++k) {
     const auto t0 = Clock::now();
     auto r = run(*spec, quiet);
-    const double s = since(t0);
+    const double s = seconds_since(t0);
     if (!r) {
       std::cerr << format_errors(r.errors()) << "\n";
       return 1;
@@ -77,12 +75,12 @@ int main(int argc, char** argv) {
     }
     const auto t0 = Clock::now();
     const auto K = plate2d::assemble_stiffness(model);
-    out["csr_assemble_s"] = since(t0);
+    out["csr_assemble_s"] = seconds_since(t0);
     out["csr_nnz"] = K.nonZeros();
     out["csr_mb"] = (static_cast<double>(K.nonZeros()) * 12.0 + static_cast<double>(K.rows()) * 4.0) / 1048576.0;
     const auto t1 = Clock::now();
     Eigen::VectorXd F = K * u;
-    out["csr_spmv_s"] = since(t1);
+    out["csr_spmv_s"] = seconds_since(t1);
     const std::vector<double> uv(u.data(), u.data() + u.size());
     const auto Fm = plate2d::apply_stiffness(model, uv);
     double diff = 0, scale = 0;
@@ -99,7 +97,7 @@ int main(int argc, char** argv) {
     const auto t0 = Clock::now();
     std::unique_ptr<double[]> buf(new double[n]);
     for (std::size_t k = 0; k < n; k += 512) buf[k] = 1.0;
-    out["first_touch_s_per_gib"] = since(t0) * 2.0;
+    out["first_touch_s_per_gib"] = seconds_since(t0) * 2.0;
   }
   std::cout << out.dump(2) << "\n";
   return 0;

@@ -19,9 +19,7 @@
 #include "state_based.hpp"
 
 using namespace ccmpd;
-using bench::Clock;
 using bench::peak_rss_mb;
-using bench::since;
 
 class ErrProgress final : public Progress {
  public:
@@ -52,7 +50,7 @@ int main(int argc, char** argv) {
   ErrProgress progress;
   const auto t0 = Clock::now();
   auto result = run(*spec, progress);
-  const double run_s = since(t0);
+  const double run_s = seconds_since(t0);
   if (!result) { std::cerr << format_errors(result.errors()); return 1; }
   if (!out_dir.empty()) {
     cli::RealDisk disk;

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 
+#include "elapsed.hpp"
 #include "bond_law.hpp"
 #include "coupling.hpp"
 #include "expression.hpp"
@@ -14,8 +15,6 @@ namespace ccmpd::bar1d {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 // Calls sink(col, value) for every entry of row i of the coupled stiffness, columns ascending.
 // Row-oriented so that matrix-free products and CSR assembly share one loop and rows never conflict.

@@ -11,6 +11,7 @@
 #include <set>
 
 #include "constraints.hpp"
+#include "elapsed.hpp"
 #include "hex8_element.hpp"
 #include "mesh3d.hpp"
 #include "pddo.hpp"
@@ -227,7 +228,8 @@ class ReducedSolver {
  public:
   ReducedSolver(const Params& p, Progress& progress) : P_(p), progress_(progress) {}
   // Solves Kff x = b; x holds the initial guess on entry (iterative) and the solution on exit.
-  std::optional<std::vector<Error>> solve(const CsrMatrix& Kff, const std::vector<double>& b, std::vector<double>& x) {
+  // `fraction`: the run's fraction done, for the progress lines of a long iterative solve.
+  std::optional<std::vector<Error>> solve(const CsrMatrix& Kff, const std::vector<double>& b, std::vector<double>& x, double fraction) {
     if (P_.solver == SolverKind::direct) {
       if (P_.update_iterations > 0 && lu_.factorized()) {
         // The bond state or the typing changed a little: GMRES right-preconditioned by the last
@@ -236,7 +238,7 @@ class ReducedSolver {
         int it = 0;
         auto y = lu_.solve_nearby(Kff, b, 1e-12, P_.update_iterations, it);
         update_iterations += it;
-        solve_s += since(t);
+        solve_s += seconds_since(t);
         if (y) {
           x = std::move(*y);
           last_residual = lu_.stats().residual;
@@ -268,19 +270,19 @@ class ReducedSolver {
       if (P_.preconditioner == Preconditioner::jacobi) {
         Eigen::BiCGSTAB<CsrMatrix, Eigen::DiagonalPreconditioner<double>> s;
         s.compute(Kff);
-        ok = iterate(s, B, X0, X, it);
+        ok = iterate(s, B, X0, X, it, fraction);
       } else {
         Eigen::BiCGSTAB<CsrMatrix, Eigen::IncompleteLUT<double>> s;
         s.preconditioner().setDroptol(1e-4);
         s.preconditioner().setFillfactor(10);
         s.compute(Kff);
-        ok = iterate(s, B, X0, X, it);
+        ok = iterate(s, B, X0, X, it, fraction);
       }
       x.assign(X.data(), X.data() + X.size());
       last_residual = relative_residual(Kff, x, b);
       last_iterations = it;
       total_iterations += it;
-      solve_s += since(t);
+      solve_s += seconds_since(t);
       if (!ok && !(last_residual <= 10.0 * P_.solver_tolerance))
         return std::vector<Error>{{"/solver", "BiCGSTAB did not converge: relative residual " + format_number(last_residual) + " after " +
                                                    std::to_string(it) + " iterations",
@@ -290,7 +292,6 @@ class ReducedSolver {
     ++solves;
     return std::nullopt;
   }
-  double progress_fraction = 0.0;  // the run's fraction done, for the progress lines of long solves
   double factor_s = 0, solve_s = 0, last_residual = 0, worst_residual = 0;
   int last_iterations = 0, factorizations = 0, solves = 0, updates = 0;
   long long total_iterations = 0, update_iterations = 0;
@@ -306,7 +307,7 @@ class ReducedSolver {
   // unrestarted), so the rounds are long: solves below kRound iterations are not restarted.
   static constexpr int kRound = 5000;
   template <class Solver>
-  bool iterate(Solver& s, const Eigen::VectorXd& B, const Eigen::VectorXd& X0, Eigen::VectorXd& X, int& it) {
+  bool iterate(Solver& s, const Eigen::VectorXd& B, const Eigen::VectorXd& X0, Eigen::VectorXd& X, int& it, double fraction) {
     X = X0;
     it = 0;
     s.setTolerance(P_.solver_tolerance);
@@ -316,7 +317,7 @@ class ReducedSolver {
       it += static_cast<int>(s.iterations());
       if (s.info() == Eigen::Success) return true;
       if (s.iterations() == 0 || progress_.cancel_requested()) return false;
-      progress_.report(progress_fraction, "BiCGSTAB: " + std::to_string(it) + " iterations, relative residual " + format_number(s.error()));
+      progress_.report(fraction, "BiCGSTAB: " + std::to_string(it) + " iterations, relative residual " + format_number(s.error()));
     }
     return false;
   }  // refine to rounding: e_r (91) of a pure-FEM model must be ~1e-13
@@ -333,14 +334,14 @@ struct UnitSolution {
 };
 
 std::optional<std::vector<Error>> solve_unit(const lps3d::Model& model, const std::vector<DofConstraint>& bc, UnitSolution& out,
-                                             double& assemble_s) {
+                                             double& assemble_s, double fraction) {
   auto t = Clock::now();
   out.K = lps3d::assemble(model);
-  assemble_s += since(t);
+  assemble_s += seconds_since(t);
   auto sys = reduce(out.K, bc);
   if (!sys) return sys.errors();
   out.sys = std::move(*sys);
-  if (auto e = out.solver.solve(out.sys.Kff, reduced_rhs(out.sys, 1.0), out.u_free)) return e;
+  if (auto e = out.solver.solve(out.sys.Kff, reduced_rhs(out.sys, 1.0), out.u_free, fraction)) return e;
   out.u = expand(out.sys, out.u_free, 1.0, 3 * model.nodes());
   out.F = apply_operator(out.K, out.u);
   return std::nullopt;
@@ -451,13 +452,12 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
                                                                       ": solving (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ", " +
                                                                       std::to_string(3 * n) + " dofs, " + std::to_string(nodes_of(model.kind).size()) +
                                                                       " PD nodes)");
-        s1.solver.progress_fraction = static_cast<double>(step - 1) / P.steps;
-        if (auto e = solve_unit(model, bc, s1, assemble_s)) return *e;
+        if (auto e = solve_unit(model, bc, s1, assemble_s, static_cast<double>(step - 1) / P.steps)) return *e;
         ++solves_step;
         const auto tc = Clock::now();
         crit = seeded ? most_stretched(model, s1.u, nodes_of(model.kind), P.break_tolerance) : Critical{};
         if (!seeded) seed_crit = most_stretched(model, s1.u, seed_zone, 0.0);
-        check_s += since(tc);
+        check_s += seconds_since(tc);
         changed = false;
       }
       if (!seeded && lam * seed_crit.s1 >= P.seed_fraction * P.s0) {
@@ -515,11 +515,10 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       s2.u_free = s1.u_free;  // warm start (iterative)
       progress.report(static_cast<double>(step - 1) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) +
                                                                     ": solving the scheme 2 typing (" + (P.solver == SolverKind::direct ? std::string("UMFPACK") : std::string("BiCGSTAB")) + ")");
-      s2.solver.progress_fraction = static_cast<double>(step - 1) / P.steps;
-      if (auto e = solve_unit(m2, bc, s2, assemble_s)) return *e;
+      if (auto e = solve_unit(m2, bc, s2, assemble_s, static_cast<double>(step - 1) / P.steps)) return *e;
       changed_since_s2 = false;
     }
-    post_s += since(tp);
+    post_s += seconds_since(tp);
     auto Fz = [&](const UnitSolution& s, std::size_t k) { return lam * s.F[3 * cn[k] + 2]; };
     const double FA = Fz(s1, 0), FB = Fz(s1, 1), FC = Fz(s1, 2), FD = Fz(s1, 3);
     json er = {{"scheme1", out_of_balance_91(FA, FB, FC, FD)}};
@@ -550,12 +549,12 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       snap.node_kind.resize(n);
       for (std::size_t p = 0; p < n; ++p) snap.node_kind[p] = static_cast<int>(model.kind[p]);
       r.snapshots.push_back(std::move(snap));
-      post_s += since(ts);
+      post_s += seconds_since(ts);
     }
     progress.report(static_cast<double>(step) / P.steps, "step " + std::to_string(step) + "/" + std::to_string(P.steps) + ": broken " +
                                                              std::to_string(broken_pairs) + ", PD nodes " + std::to_string(pd1.size()));
   }
-  const double loop_s = since(t_loop);
+  const double loop_s = seconds_since(t_loop);
 
   const double lam_end = r.history.empty() ? 0.0 : r.history.back()["load"].get<double>();
   r.scene = spec.scene;
@@ -631,7 +630,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   r.timings.more["stretch_check_s"] = check_s;
   r.timings.more["postprocess_s"] = post_s;
   r.timings.more["steps_s"] = loop_s;
-  r.timings.total_s = since(t0);
+  r.timings.total_s = seconds_since(t0);
   progress.report(1.0, "done");
   return r;
 }

@@ -1,5 +1,6 @@
 #include "plate2d.hpp"
 
+#include "elapsed.hpp"
 #include "stability.hpp"
 
 #include <algorithm>
@@ -31,8 +32,6 @@ namespace ccmpd::plate2d {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 /// Bond block k = h A_i lambda(|xi|) A_j^(i) xi (x) xi with lambda = c / |xi|^alpha (A.29) and
 /// A_i = dx^2: the term of F_i = A_i sum_j lambda xi (x) xi (u_i - u_j) A_j^(i) for one family node.

@@ -6,11 +6,11 @@
 #include <chrono>
 #include <cmath>
 
+#include "elapsed.hpp"
+
 namespace ccmpd {
 
 namespace {
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 std::string umfpack_status(long status) {
   switch (status) {
@@ -58,7 +58,7 @@ Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
     Ai_.assign(ip, ip + nnz);
     const auto t0 = Clock::now();
     const long st = umfpack_dl_symbolic(n, n, Ap_.data(), Ai_.data(), K.valuePtr(), &symbolic_, control, info);
-    stats_.analyse_s = since(t0);
+    stats_.analyse_s = seconds_since(t0);
     if (st != UMFPACK_OK) {
       symbolic_ = nullptr;
       return Error{"", "symbolic analysis failed: " + umfpack_status(st), ErrorKind::numerical};
@@ -67,7 +67,7 @@ Outcome<bool> SparseLU::factorize(const CsrMatrix& K) {
   Ax_.assign(K.valuePtr(), K.valuePtr() + nnz);
   const auto t1 = Clock::now();
   const long st = umfpack_dl_numeric(Ap_.data(), Ai_.data(), Ax_.data(), symbolic_, &numeric_, control, info);
-  stats_.factor_s = since(t1);
+  stats_.factor_s = seconds_since(t1);
   stats_.rcond = info[UMFPACK_RCOND];
   if (st != UMFPACK_OK) {
     if (numeric_ != nullptr) umfpack_dl_free_numeric(&numeric_);
@@ -132,7 +132,7 @@ Outcome<std::vector<double>> SparseLU::solve(const std::vector<double>& b) {
     ++stats_.refinements;
     stats_.residual = relative_residual(*K_, x, b);
   }
-  stats_.solve_s = since(t0);
+  stats_.solve_s = seconds_since(t0);
   if (!std::isfinite(stats_.residual))
     return Error{"", "solve produced non-finite values", ErrorKind::numerical};
   return x;
@@ -272,7 +272,7 @@ Outcome<std::vector<double>> SparseLU::solve_nearby(const CsrMatrix& K, const st
   for (int i = 0; i < k; ++i) vy += y[i] * V[static_cast<std::size_t>(i)];
   if (!apply_inverse(vy.data(), x.data())) return Error{"", "preconditioner solve failed", ErrorKind::numerical};
   stats_.residual = relative_residual(K, x, b);
-  stats_.solve_s = since(t0);
+  stats_.solve_s = seconds_since(t0);
   stats_.refinements = 0;
   if (!converged && stats_.residual > tol)
     return Error{"", "GMRES did not converge in " + std::to_string(m) + " iterations", ErrorKind::numerical};

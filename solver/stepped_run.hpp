@@ -5,17 +5,11 @@
 
 #include <algorithm>
 #include <array>
-#include <chrono>
 #include <cstddef>
 #include <set>
 #include <vector>
 
 namespace ccmpd {
-
-using Clock = std::chrono::steady_clock;
-
-/// Wall seconds since t0 (the timings of a result).
-inline double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 /// d[key] as an N-vector (a point of the spec), or the fallback when absent.
 template <std::size_t N>

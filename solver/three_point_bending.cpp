@@ -9,6 +9,7 @@
 #include <set>
 
 #include "constraints.hpp"
+#include "elapsed.hpp"
 #include "partial_area.hpp"
 #include "pddo.hpp"
 #include "sparse_solver.hpp"
@@ -184,8 +185,7 @@ class UnitOperator {
 
   std::optional<std::vector<Error>> assemble_and_solve(const lps::Model& model, const std::vector<DofConstraint>& bc, const Params& P,
                                                        Counters& c);
-  bool update_rows(const lps::Model& model, Counters& c);  // false: refactorize (rank or new-row budget exhausted)
-  int P_new_rows_ = 0;                                     // fracture.update_new_rows (0: update_rank / 2)
+  bool update_rows(const lps::Model& model, const Params& P, Counters& c);  // false: refactorize (rank or new-row budget spent)
   void finish(const std::vector<double>& x, std::size_t ndofs);
 };
 
@@ -199,10 +199,9 @@ void UnitOperator::finish(const std::vector<double>& x, std::size_t ndofs) {
 std::optional<std::vector<Error>> UnitOperator::solve(const lps::Model& model, const std::vector<DofConstraint>& bc, const Params& P,
                                                       Counters& c) {
   if (P.update != UpdateMode::woodbury || upd_ == nullptr) return assemble_and_solve(model, bc, P, c);
-  P_new_rows_ = P.update_new_rows;
   const auto tr = Clock::now();
-  const bool fits = update_rows(model, c);
-  c.rows_s += since(tr);
+  const bool fits = update_rows(model, P, c);
+  c.rows_s += seconds_since(tr);
   if (!fits) return assemble_and_solve(model, bc, P, c);
   std::vector<double> rhs = rhs0_;
   for (const auto& [dof, row] : patch_) {
@@ -229,7 +228,7 @@ std::optional<std::vector<Error>> UnitOperator::solve(const lps::Model& model, c
   return std::nullopt;
 }
 
-bool UnitOperator::update_rows(const lps::Model& model, Counters& c) {
+bool UnitOperator::update_rows(const lps::Model& model, const Params& P, Counters& c) {
   const std::size_t n = model.nodes(), S = model.S();
   // Rows a change can reach: a node's own kind; a bond (p, s) enters m_p, theta_p and the rows of p
   // and of every node whose family holds p (theta_p in their t_ji).
@@ -290,7 +289,7 @@ bool UnitOperator::update_rows(const lps::Model& model, Counters& c) {
   // One change with more new rows than this (the PD seed: hundreds) is cheaper refactorized. The
   // rows of the first change after a factorization are all new, yet the events that follow reuse
   // them, so the budget is not a per-event cost comparison (that would refactorize every event).
-  const std::size_t budget = P_new_rows_ > 0 ? static_cast<std::size_t>(P_new_rows_) : upd_->max_rank() / 2;
+  const std::size_t budget = P.update_new_rows > 0 ? static_cast<std::size_t>(P.update_new_rows) : upd_->max_rank() / 2;
   if (fresh > budget) return false;
   for (auto& [f, d] : rows)
     if (!upd_->set_row(f, std::move(d))) return false;
@@ -304,7 +303,7 @@ std::optional<std::vector<Error>> UnitOperator::assemble_and_solve(const lps::Mo
   patch_.clear();
   auto t = Clock::now();
   K0_ = lps::assemble(model);
-  c.assemble_s += since(t);
+  c.assemble_s += seconds_since(t);
   t = Clock::now();
   auto sys = reduce(K0_, bc);
   if (!sys) return sys.errors();
@@ -315,7 +314,7 @@ std::optional<std::vector<Error>> UnitOperator::assemble_and_solve(const lps::Mo
   sys_.Kfc = std::move(sys->Kfc);
   value_of_dof_.assign(ndofs, std::nan(""));
   for (const auto& k : sys_.constraints) value_of_dof_[k.dof] = k.value;
-  c.reduce_s += since(t);
+  c.reduce_s += seconds_since(t);
   rhs0_ = reduced_rhs(sys_, 1.0);
   alive_seen_ = model.alive;
   kind_seen_ = model.kind;
@@ -455,7 +454,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         for (std::size_t p = 0; p < n; ++p) pd[p] = model.kind[p] == NodeKind::pd ? 1 : 0;
         crit = seeded ? most_stretched(model, s1.u, pd, P.break_tolerance) : Critical{};
         if (!seeded) seed_crit = most_stretched(model, s1.u, seed_zone, 0.0);
-        cnt.check_s += since(tc);
+        cnt.check_s += seconds_since(tc);
         changed = false;
       }
       if (!seeded && lam * seed_crit.s1 >= P.seed_fraction * P.s0) {
@@ -509,7 +508,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       if (auto e = s2.solve(m2, bc, P, cnt)) return *e;
       changed_since_s2 = false;
     }
-    cnt.post_s += since(tp);
+    cnt.post_s += seconds_since(tp);
     const double FA = lam * s1.F[2 * nA + 1], FB = lam * s1.F[2 * nB + 1], FC = lam * s1.F[2 * nC + 1];
     const double e1 = out_of_balance_89(FA, FB, FC);
     json er = {{"scheme1", e1}};
@@ -549,13 +548,13 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
         snap.node_kind[p] = static_cast<int>(model.kind[p]);
       }
       r.snapshots.push_back(std::move(snap));
-      cnt.post_s += since(ts);
+      cnt.post_s += seconds_since(ts);
     }
     progress.report(static_cast<double>(step) / P.steps,
                     "step " + std::to_string(step) + "/" + std::to_string(P.steps) + ": broken " + std::to_string(broken_pairs) +
                         ", PD nodes " + std::to_string(npd) + ", crack tip y " + format_number(tip_y));
   }
-  const double loop_s = since(t_loop);
+  const double loop_s = seconds_since(t_loop);
 
   // Final state: reactions over all nodes (contract keys), node data for the files.
   const double lam_end = r.history.empty() ? 0.0 : r.history.back()["load"].get<double>();
@@ -630,7 +629,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   r.timings.more["woodbury_s"] = cnt.woodbury_s;
   r.timings.more["postprocess_s"] = cnt.post_s;
   r.timings.more["steps_s"] = loop_s;
-  r.timings.total_s = since(t0);
+  r.timings.total_s = seconds_since(t0);
   progress.report(1.0, "done");
   return r;
 }
