@@ -3,10 +3,11 @@
 #include <chrono>
 #include <cmath>
 
+#include "elapsed.hpp"
+
 namespace ccmpd {
 
 namespace {
-using Clock = std::chrono::steady_clock;
 double dot(const SparseRow& r, const double* x) {
   double s = 0.0;
   for (std::size_t t = 0; t < r.cols.size(); ++t) s += r.vals[t] * x[r.cols[t]];
@@ -36,19 +37,15 @@ bool WoodburyRowUpdate::set_row(int i, SparseRow delta) {
   rows_.push_back(i);
   delta_.push_back(std::move(delta));
   row_dirty_.push_back(1);
-  col_dirty_.push_back(1);
   return true;
 }
 
 Outcome<bool> WoodburyRowUpdate::refresh_capacitance() {
-  const std::size_t r = rows_.size(), ld = max_rank_;
+  const std::size_t r = rows_.size(), ld = max_rank_, k0 = solved_;
   double* W = W_.get();
-  const auto t0 = Clock::now();
-  // New slots are appended, so the columns to solve are the trailing ones: block solves of at most
-  // kBlock columns (one pass over the factors each; the work array is n x kBlock).
+  // New slots are appended, so the columns to solve are k0..r-1: block solves of at most kBlock
+  // columns (one pass over the factors each; the work array is n x kBlock).
   constexpr std::size_t kBlock = 64;
-  std::size_t k0 = r;
-  while (k0 > 0 && col_dirty_[k0 - 1] != 0) --k0;
   for (std::size_t b = k0; b < r; b += kBlock) {
     const std::size_t m = std::min(kBlock, r - b);
     for (std::size_t j = 0; j < n_; ++j) std::fill_n(W + j * ld + b, m, 0.0);
@@ -56,30 +53,20 @@ Outcome<bool> WoodburyRowUpdate::refresh_capacitance() {
     if (auto ok = lu_.apply_inverse_block(W + b, ld, m); !ok) return ok.errors();
     stats_.columns += static_cast<long long>(m);
   }
-  stats_.columns_s += std::chrono::duration<double>(Clock::now() - t0).count();
+  solved_ = r;
   for (std::size_t l = 0; l < r; ++l) {
-    if (row_dirty_[l] != 0) {
-      // DW row l = sum_j D_lj W(j, :), contiguous rows of W.
-      auto row = DW_.row(static_cast<Eigen::Index>(l));
-      row.head(static_cast<Eigen::Index>(r)).setZero();
-      const SparseRow& d = delta_[l];
-      for (std::size_t t = 0; t < d.cols.size(); ++t) {
-        const double a = d.vals[t];
-        const double* Wj = W + static_cast<std::size_t>(d.cols[t]) * ld;
-        for (std::size_t k = 0; k < r; ++k) DW_(static_cast<Eigen::Index>(l), static_cast<Eigen::Index>(k)) += a * Wj[k];
-      }
-    } else {
-      for (std::size_t k = 0; k < r; ++k) {
-        if (col_dirty_[k] == 0) continue;
-        double s = 0.0;
-        const SparseRow& d = delta_[l];
-        for (std::size_t t = 0; t < d.cols.size(); ++t) s += d.vals[t] * W[static_cast<std::size_t>(d.cols[t]) * ld + k];
-        DW_(static_cast<Eigen::Index>(l), static_cast<Eigen::Index>(k)) = s;
-      }
+    const SparseRow& d = delta_[l];
+    auto row = DW_.row(static_cast<Eigen::Index>(l));
+    // A changed D row needs all of DW's row l (contiguous rows of W); any other only the new columns.
+    const std::size_t from = row_dirty_[l] != 0 ? 0 : k0;
+    for (std::size_t k = from; k < r; ++k) row[static_cast<Eigen::Index>(k)] = 0.0;
+    for (std::size_t t = 0; t < d.cols.size(); ++t) {
+      const double a = d.vals[t];
+      const double* Wj = W + static_cast<std::size_t>(d.cols[t]) * ld;
+      for (std::size_t k = from; k < r; ++k) row[static_cast<Eigen::Index>(k)] += a * Wj[k];
     }
   }
   std::fill(row_dirty_.begin(), row_dirty_.end(), 0);
-  std::fill(col_dirty_.begin(), col_dirty_.end(), 0);
   return true;
 }
 
@@ -140,7 +127,7 @@ Outcome<std::vector<double>> WoodburyRowUpdate::solve(const std::vector<double>&
     for (std::size_t j = 0; j < n_; ++j) (*x)[j] += (*dx)[j];
     ++stats_.refinements;
   }
-  stats_.solve_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  stats_.solve_s = seconds_since(t0);
   return x;
 }
 

@@ -25,7 +25,6 @@ struct WoodburyStats {
   double capacitance_rcond = 1.0;  // min(rcond, 1/||C^-1||_1) of C = I + D W (Eigen's estimate)
   int refinements = 0;         // correction solves of the last solve
   long long columns = 0;       // A0 solves spent on columns of W since construction
-  double columns_s = 0.0;      // wall seconds of those solves
   double solve_s = 0.0;        // wall seconds of the last solve (W columns included)
 };
 
@@ -68,7 +67,8 @@ class WoodburyRowUpdate {
   std::vector<SparseRow> delta_;             // slot -> D row
   std::unique_ptr<double[]> W_;              // n x max_rank, row-major; columns 0..rank-1 used
   Eigen::MatrixXd DW_;                       // max_rank x max_rank; rank x rank used
-  std::vector<std::uint8_t> row_dirty_, col_dirty_;  // DW rows / columns to recompute
+  std::vector<std::uint8_t> row_dirty_;      // DW rows to recompute (their D row changed)
+  std::size_t solved_ = 0;                   // columns 0..solved_-1 of W are solved
   WoodburyStats stats_;
 
   Outcome<bool> refresh_capacitance();
