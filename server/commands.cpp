@@ -21,6 +21,7 @@
 #include "slurm_executor.hpp"
 #include "spec.hpp"
 #include "store.hpp"
+#include "text_file.hpp"
 #include "worker.hpp"
 
 namespace ccmpd::server {
@@ -149,13 +150,11 @@ class Commands final : public ServiceCommands {
     http.port = port_;
     http.max_body = max_body_;
     if (!token_file_.empty()) {
-      std::ifstream in(token_file_);
-      std::stringstream buf;
-      buf << in.rdbuf();
-      std::string token = buf.str();
+      const auto text = read_file(token_file_);
+      std::string token = text.value_or(std::string());
       while (!token.empty() && std::isspace(static_cast<unsigned char>(token.back()))) token.pop_back();
       while (!token.empty() && std::isspace(static_cast<unsigned char>(token.front()))) token.erase(token.begin());
-      if (!in || token.empty()) {
+      if (!text || token.empty()) {
         std::fprintf(stderr, "ccmpd: serve: cannot read a token from %s\n", token_file_.c_str());
         return exit_invalid;
       }
@@ -233,14 +232,12 @@ class Commands final : public ServiceCommands {
   }
 
   int study() {
-    std::ifstream in(study_path_);
-    if (!in) {
+    const auto text = read_file(study_path_);
+    if (!text) {
       std::fprintf(stderr, "ccmpd: study: cannot read %s\n", study_path_.c_str());
       return exit_invalid;
     }
-    std::stringstream buf;
-    buf << in.rdbuf();
-    const json doc = json::parse(buf.str(), nullptr, false);
+    const json doc = json::parse(*text, nullptr, false);
     if (doc.is_discarded()) {
       std::fprintf(stderr, "ccmpd: study: %s is not valid JSON\n", study_path_.c_str());
       return exit_invalid;

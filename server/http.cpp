@@ -12,6 +12,7 @@
 #include "server_generated.hpp"
 #include "service.hpp"
 #include "spec.hpp"
+#include "text_file.hpp"
 #include "web.hpp"
 
 namespace ccmpd::server {
@@ -301,13 +302,11 @@ struct HttpService::Impl {
       auto result = store.result(job->id);
       if (!result)
         return send_problem(res, req, 404, "Not Found", "job " + job_ref(job->id) + " has no result (status " + job->status + ")");
-      std::ifstream in(result->h5_path, std::ios::binary);
-      if (!in) return send_problem(res, req, 500, "Result File Missing", "cannot read " + result->h5_path);
-      std::stringstream buf;
-      buf << in.rdbuf();
+      auto bytes = read_file(result->h5_path);
+      if (!bytes) return send_problem(res, req, 500, "Result File Missing", "cannot read " + result->h5_path);
       res.status = 200;
       res.set_header("Content-Disposition", "attachment; filename=\"" + job_ref(job->id) + ".h5\"");
-      res.set_content(buf.str(), "application/x-hdf5");
+      res.set_content(std::move(*bytes), "application/x-hdf5");
     });
 
     server.Post(R"(/v1/jobs/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_job(req, res, req.matches[1]); });

@@ -24,6 +24,7 @@
 #include "service.hpp"
 #include "slurm_executor.hpp"
 #include "store.hpp"
+#include "text_file.hpp"
 #include "worker.hpp"
 
 namespace ccmpd::server {
@@ -49,11 +50,9 @@ int print_errors(const std::vector<Error>& errors, const std::string& what) {
 }
 
 Outcome<json> read_json_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return Error{"", "cannot read " + path, ErrorKind::invalid_spec};
-  std::stringstream buf;
-  buf << in.rdbuf();
-  json doc = json::parse(buf.str(), nullptr, false);
+  const auto text = read_file(path);
+  if (!text) return Error{"", "cannot read " + path, ErrorKind::invalid_spec};
+  json doc = json::parse(*text, nullptr, false);
   if (doc.is_discarded()) return Error{"", path + " is not valid JSON", ErrorKind::invalid_spec};
   return doc;
 }
@@ -388,10 +387,7 @@ void print_summary(const json& cmp) {
 
 std::string read_token(const std::string& file) {
   if (file.empty()) return {};
-  std::ifstream in(file);
-  std::stringstream buf;
-  buf << in.rdbuf();
-  std::string t = buf.str();
+  std::string t = read_text(file);
   while (!t.empty() && std::isspace(static_cast<unsigned char>(t.back()))) t.pop_back();
   return t;
 }

@@ -14,6 +14,7 @@
 #include "h5_result.hpp"
 #include "report.hpp"
 #include "spec.hpp"
+#include "text_file.hpp"
 #include "worker.hpp"
 
 namespace ccmpd::server {
@@ -22,13 +23,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string read_text(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return {};
-  std::stringstream buf;
-  buf << in.rdbuf();
-  return buf.str();
-}
 
 /// Writes text to path via path.tmp + fsync + rename (a reader sees all of it or nothing).
 bool write_atomic(const std::string& path, const std::string& text) {

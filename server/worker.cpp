@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "spec.hpp"
+#include "text_file.hpp"
 
 namespace ccmpd::server {
 
@@ -71,13 +72,6 @@ bool parse_out_of_balance_csv(const std::string& text, int dim, std::size_t n, s
   });
 }
 
-std::string read_text(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return {};
-  std::stringstream buf;
-  buf << in.rdbuf();
-  return buf.str();
-}
 
 }  // namespace
 
