@@ -50,7 +50,7 @@ set(CCMPD_CODE_VERSION "${PROJECT_VERSION}+${CCMPD_GIT_SHA}")
 
 # The JSON Schema is embedded so that the binary validates specs wherever it runs.
 file(READ ${CMAKE_SOURCE_DIR}/schemas/spec.schema.json CCMPD_SPEC_SCHEMA_TEXT)
-configure_file(${CMAKE_SOURCE_DIR}/solver/generated.hpp.in ${CMAKE_BINARY_DIR}/generated/ccmpd_generated.hpp @ONLY)
+configure_file(${CMAKE_SOURCE_DIR}/solver/spec/generated.hpp.in ${CMAKE_BINARY_DIR}/generated/ccmpd_generated.hpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/schemas/spec.schema.json)
 
 add_subdirectory(solver)

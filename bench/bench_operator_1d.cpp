@@ -4,8 +4,9 @@
 #include <cstdio>
 #include <string>
 
-#include "bar1d.hpp"
-#include "spec.hpp"
+#include "scenes/bar1d.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 using namespace ccmpd;
 

@@ -13,11 +13,11 @@
 #include <sstream>
 #include <string>
 
-#include "expression.hpp"
-#include "plate2d.hpp"
+#include "core/expression.hpp"
+#include "scenes/plate2d.hpp"
 #include "bench_support.hpp"
-#include "run.hpp"
-#include "spec.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 using namespace ccmpd;
 using bench::peak_rss_mb;

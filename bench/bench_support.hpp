@@ -2,7 +2,7 @@
 // Timing and memory probes shared by the benchmarks (not tests; docs/benchmarks.md).
 #include <sys/resource.h>
 
-#include "elapsed.hpp"
+#include "core/elapsed.hpp"
 
 namespace ccmpd::bench {
 

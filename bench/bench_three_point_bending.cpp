@@ -10,13 +10,13 @@
 #include <sstream>
 #include <string>
 
-#include "constraints.hpp"
+#include "linalg/constraints.hpp"
 #include "output.hpp"
 #include "bench_support.hpp"
-#include "run.hpp"
-#include "spec.hpp"
-#include "sparse_solver.hpp"
-#include "state_based.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
+#include "linalg/sparse_solver.hpp"
+#include "models/state_based.hpp"
 
 using namespace ccmpd;
 using bench::peak_rss_mb;

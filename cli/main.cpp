@@ -7,12 +7,12 @@
 #include <iostream>
 #include <sstream>
 
-#include "brokenshire.hpp"
+#include "scenes/brokenshire.hpp"
 #include "commands.hpp"
 #include "nightly_commands.hpp"
 #include "output.hpp"
-#include "run.hpp"
-#include "spec.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 namespace {
 

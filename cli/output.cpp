@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <sstream>
 
-#include "hdf5_output.hpp"
+#include "io/hdf5_output.hpp"
 
 namespace ccmpd::cli {
 

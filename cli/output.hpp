@@ -2,9 +2,9 @@
 // Files written by `ccmpd run --out DIR`: result.json, spec.resolved.json, reactions.csv.
 #include <string>
 
-#include "error.hpp"
-#include "result.hpp"
-#include "spec.hpp"
+#include "core/error.hpp"
+#include "spec/result.hpp"
+#include "spec/spec.hpp"
 
 namespace ccmpd::cli {
 

@@ -5,8 +5,9 @@
 #include <cstdint>
 #include <string>
 
-#include "expression.hpp"
-#include "spec.hpp"
+#include "core/expression.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "clock.hpp"
-#include "error.hpp"
+#include "core/error.hpp"
 #include "store.hpp"
 
 struct sqlite3;

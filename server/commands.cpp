@@ -19,7 +19,7 @@
 #include "report.hpp"
 #include "service.hpp"
 #include "slurm_executor.hpp"
-#include "spec.hpp"
+#include "spec/spec.hpp"
 #include "store.hpp"
 #include "text_file.hpp"
 #include "worker.hpp"

@@ -18,7 +18,7 @@
 #include <string>
 #include <vector>
 
-#include "error.hpp"
+#include "core/error.hpp"
 #include "store.hpp"
 
 namespace ccmpd::server {

@@ -11,7 +11,7 @@
 #include "report.hpp"
 #include "server_generated.hpp"
 #include "service.hpp"
-#include "spec.hpp"
+#include "spec/spec.hpp"
 #include "text_file.hpp"
 #include "web.hpp"
 

@@ -4,7 +4,7 @@
 #include <memory>
 #include <string>
 
-#include "error.hpp"
+#include "core/error.hpp"
 #include "store.hpp"
 
 namespace ccmpd::server {

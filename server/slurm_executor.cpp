@@ -13,7 +13,7 @@
 
 #include "h5_result.hpp"
 #include "report.hpp"
-#include "spec.hpp"
+#include "spec/spec.hpp"
 #include "text_file.hpp"
 #include "worker.hpp"
 

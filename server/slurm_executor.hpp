@@ -20,7 +20,7 @@
 #include <vector>
 
 #include "clock.hpp"
-#include "error.hpp"
+#include "core/error.hpp"
 #include "launcher.hpp"
 #include "store.hpp"
 

@@ -17,7 +17,7 @@
 #include <vector>
 
 #include "clock.hpp"
-#include "error.hpp"
+#include "core/error.hpp"
 
 struct sqlite3;
 

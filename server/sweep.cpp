@@ -3,7 +3,8 @@
 #include <set>
 #include <utility>
 
-#include "spec.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 namespace ccmpd::server {
 

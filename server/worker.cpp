@@ -9,7 +9,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "spec.hpp"
+#include "spec/spec.hpp"
 #include "text_file.hpp"
 
 namespace ccmpd::server {

@@ -79,3 +79,6 @@ gtest_discover_tests(ccmpd_stability_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEO
 add_test(NAME stability_resource_guard_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stability/resource_guard.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME hostile_input COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run.py $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR} 1000)
 set_tests_properties(hostile_input PROPERTIES TIMEOUT 600)
+
+# The engine's layers include only downwards (solver/CMakeLists.txt, docs/architecture.md).
+add_test(NAME solver_layers COMMAND python3 ${CMAKE_SOURCE_DIR}/scripts/check_layers.py)

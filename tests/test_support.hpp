@@ -6,8 +6,8 @@
 #include <sstream>
 #include <string>
 
-#include "run.hpp"
-#include "spec.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 
 namespace ccmpd::testing {
 

@@ -1,8 +1,8 @@
 // Regression tier: the paper's 1D tables (section 4.1, appendix B.1.1) to their printed digits.
 #include <cmath>
 
-#include "bar1d.hpp"
-#include "expression.hpp"
+#include "scenes/bar1d.hpp"
+#include "core/expression.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

@@ -7,7 +7,7 @@
 #include <cstdio>
 #include <numbers>
 
-#include "brokenshire.hpp"
+#include "scenes/brokenshire.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

@@ -2,7 +2,7 @@
 // digits; machine-epsilon entries as < 1e-13.
 #include <cmath>
 
-#include "plate2d.hpp"
+#include "scenes/plate2d.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

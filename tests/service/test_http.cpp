@@ -16,7 +16,7 @@
 #include "http.hpp"
 #include "launcher.hpp"
 #include "service.hpp"
-#include "spec.hpp"
+#include "spec/spec.hpp"
 #include "store.hpp"
 #include "test_support.hpp"
 #include "service_fixture.hpp"

@@ -7,13 +7,13 @@
 #include <string>
 #include <vector>
 
-#include "bar1d.hpp"
-#include "resources.hpp"
-#include "result.hpp"
-#include "run.hpp"
-#include "scenes.hpp"
-#include "spec.hpp"
-#include "stability.hpp"
+#include "scenes/bar1d.hpp"
+#include "spec/resources.hpp"
+#include "spec/result.hpp"
+#include "scenes/run.hpp"
+#include "scenes/builtin_scenes.hpp"
+#include "spec/spec.hpp"
+#include "core/stability.hpp"
 #include "test_support.hpp"
 
 namespace ccmpd {

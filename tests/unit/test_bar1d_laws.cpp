@@ -2,10 +2,10 @@
 // operator against finite differences of the internal force.
 #include <cmath>
 
-#include "bar1d.hpp"
-#include "bond_law.hpp"
-#include "fem_element.hpp"
-#include "micromodulus.hpp"
+#include "scenes/bar1d.hpp"
+#include "laws/bond_law.hpp"
+#include "laws/fem_element.hpp"
+#include "laws/micromodulus.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

@@ -1,7 +1,7 @@
 // Unit tier: muparser-backed displacement fields and their finite-difference derivatives.
 #include <cmath>
 
-#include "expression.hpp"
+#include "core/expression.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

@@ -6,8 +6,8 @@
 #include <Eigen/SparseLU>
 #include <cmath>
 
-#include "hex8_element.hpp"
-#include "mesh3d.hpp"
+#include "laws/hex8_element.hpp"
+#include "mesh/mesh3d.hpp"
 
 using namespace ccmpd;
 

@@ -8,8 +8,8 @@
 #include <cstdio>
 #include <functional>
 
-#include "pddo.hpp"
-#include "state_based_3d.hpp"
+#include "models/pddo.hpp"
+#include "models/state_based_3d.hpp"
 
 using namespace ccmpd;
 

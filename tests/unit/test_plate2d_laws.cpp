@@ -4,10 +4,10 @@
 #include <cmath>
 #include <numbers>
 
-#include "micromodulus.hpp"
-#include "partial_area.hpp"
-#include "plate2d.hpp"
-#include "q4_element.hpp"
+#include "laws/micromodulus.hpp"
+#include "mesh/partial_area.hpp"
+#include "scenes/plate2d.hpp"
+#include "laws/q4_element.hpp"
 
 using namespace ccmpd;
 

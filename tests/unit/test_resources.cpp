@@ -1,5 +1,5 @@
 // Unit tier: the resource guard refuses a run that cannot fit, before allocating anything.
-#include "resources.hpp"
+#include "spec/resources.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

@@ -3,8 +3,8 @@
 
 #include <cmath>
 
-#include "constraints.hpp"
-#include "sparse_solver.hpp"
+#include "linalg/constraints.hpp"
+#include "linalg/sparse_solver.hpp"
 
 using namespace ccmpd;
 

@@ -6,8 +6,8 @@
 #include <iostream>
 #include <random>
 
-#include "pddo.hpp"
-#include "state_based.hpp"
+#include "models/pddo.hpp"
+#include "models/state_based.hpp"
 
 using namespace ccmpd;
 

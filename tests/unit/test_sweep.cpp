@@ -3,7 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "service/test_support.hpp"
-#include "spec.hpp"
+#include "scenes/run.hpp"
+#include "spec/spec.hpp"
 #include "sweep.hpp"
 
 using namespace ccmpd::server;

@@ -4,8 +4,8 @@
 #include <cmath>
 #include <random>
 
-#include "sparse_solver.hpp"
-#include "woodbury.hpp"
+#include "linalg/sparse_solver.hpp"
+#include "linalg/woodbury.hpp"
 
 using namespace ccmpd;
 

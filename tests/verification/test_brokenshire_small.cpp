@@ -13,8 +13,8 @@
 #include <map>
 #include <sstream>
 
-#include "brokenshire.hpp"
-#include "hdf5_output.hpp"
+#include "scenes/brokenshire.hpp"
+#include "io/hdf5_output.hpp"
 #include "output.hpp"
 #include "test_support.hpp"
 
@@ -407,4 +407,58 @@ TEST(BrokenshireDiscretisation, ResolutionIsAppliedBeforeTheHorizon) {
   EXPECT_DOUBLE_EQ(r.horizon, t.horizon);
   EXPECT_DOUBLE_EQ(r.m, t.m);
   EXPECT_EQ(r.nodes, tiny_result().nodes);  // the same 21 x 6 x 6 mesh as at dx = 10 mm directly
+}
+
+namespace {
+
+// The tiny spec with fracture.update = mode; "woodbury" is forced for every change (the measured
+// costs would refactorize at this size).
+Result tiny_update(const char* mode) {
+  auto doc = load_json(tiny_spec);
+  doc["fracture"]["update"] = mode;
+  doc["fracture"]["update_new_rows"] = 20000;
+  doc["fracture"]["update_rank"] = 20000;
+  return run_or_fail(parse_or_fail(doc));
+}
+
+}  // namespace
+
+// Woodbury row updates of the last LU in 3D (the rows of lps3d::assemble_row): the same bond state
+// and typing at every step as a fresh assembly and factorization per change, the same reactions
+// to 1e-10, with far fewer factorizations.
+TEST(BrokenshireSolver, WoodburyUpdateMatchesRefactorization) {
+  const Result w = tiny_update("woodbury"), f = tiny_update("refactorize");
+  const auto &sw = w.extra["solver"], &sf = f.extra["solver"];
+  EXPECT_GT(sw["woodbury_solves"].get<int>(), 2);
+  EXPECT_EQ(sf["woodbury_solves"].get<int>(), 0);
+  EXPECT_LT(sw["factorizations"].get<int>(), sf["factorizations"].get<int>());
+  ASSERT_EQ(w.history.size(), f.history.size());
+  ASSERT_GT(f.extra["broken_bonds"].get<long long>(), 0);
+  for (std::size_t k = 0; k < w.history.size(); ++k) {
+    const auto &a = w.history[k], &b = f.history[k];
+    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes_scheme2"], b["pd_nodes_scheme2"]) << "step " << k + 1;
+    for (const char* key : {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}) {
+      const double x = a[key].get<double>(), y = b[key].get<double>();
+      EXPECT_NEAR(x, y, 1e-10 * std::fabs(y)) << key << " at step " << k + 1;
+    }
+  }
+  double dF = 0.0, Fmax = 0.0;
+  for (std::size_t k = 0; k < f.reactions.size(); ++k) {
+    Fmax = std::max(Fmax, std::fabs(f.reactions[k]));
+    dF = std::max(dF, std::fabs(w.reactions[k] - f.reactions[k]));
+  }
+  EXPECT_LT(dF, 1e-10 * Fmax);
+  EXPECT_LT(sw["worst_residual"].get<double>(), 1e-12);
+  std::printf("brokenshire tiny: woodbury %s solves, %s factorizations (refactorize: %s); max |dF| / max |F| %.2e\n",
+              sw["woodbury_solves"].dump().c_str(), sw["factorizations"].dump().c_str(), sf["factorizations"].dump().c_str(), dF / Fmax);
+}
+
+// A run stopped by fracture.max_events keeps its last state as a snapshot (2D and 3D alike: one driver).
+TEST(BrokenshireSolver, MaxEventsStopWritesLastSnapshot) {
+  const Result& r = tiny_result();
+  ASSERT_FALSE(r.warnings.empty());
+  ASSERT_FALSE(r.snapshots.empty());
+  EXPECT_EQ(r.snapshots.back().step, r.history.back()["step"].get<int>());
 }

@@ -4,9 +4,9 @@
 #include <cmath>
 #include <sstream>
 
-#include "expression.hpp"
+#include "core/expression.hpp"
 #include "output.hpp"
-#include "plate2d.hpp"
+#include "scenes/plate2d.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;

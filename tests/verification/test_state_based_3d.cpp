@@ -7,7 +7,7 @@
 #include <cmath>
 #include <random>
 
-#include "state_based_3d.hpp"
+#include "models/state_based_3d.hpp"
 
 using namespace ccmpd;
 using namespace ccmpd::lps3d;

@@ -10,9 +10,9 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "hdf5_output.hpp"
+#include "io/hdf5_output.hpp"
 #include "test_support.hpp"
-#include "three_point_bending.hpp"
+#include "scenes/three_point_bending.hpp"
 
 using namespace ccmpd;
 
@@ -172,4 +172,39 @@ TEST(ThreePointBending, WoodburyUpdateMatchesRefactorization) {
     EXPECT_NEAR(a["e_r"]["scheme1"].get<double>(), b["e_r"]["scheme1"].get<double>(), 1e-9);
   }
   EXPECT_LT(w.extra["solver"]["worst_residual"].get<double>(), 1e-12);
+}
+
+// The iterative backend in 2D (one driver, one set of backends for both crack scenes): BiCGSTAB +
+// ILUT on the coarse run follows the direct run's load path (the same bonds break at the same
+// steps) with reactions equal to a bound set by the solver tolerance: the stop is
+// ||K x - b|| <= tol ||b||, so x and F = K x are off by at most cond(K) tol (bound 1e4 tol).
+TEST(ThreePointBending, IterativeBackendFollowsTheDirectRun) {
+  auto doc = ccmpd::testing::load_json("jobs/three_point_bending/coarse.json");
+  doc["solver"] = {{"type", "iterative"}, {"preconditioner", "ilut"}, {"tolerance", 1e-12}};
+  doc["fracture"]["update"] = "refactorize";
+  const Result it = ccmpd::testing::run_or_fail(ccmpd::testing::parse_or_fail(doc));
+  const Result& d = coarse_result();
+  ASSERT_EQ(it.history.size(), d.history.size());
+  for (std::size_t k = 0; k < d.history.size(); ++k) {
+    const auto &a = d.history[k], &b = it.history[k];
+    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << "step " << k + 1;
+    EXPECT_NEAR(b["F_C"].get<double>(), a["F_C"].get<double>(), 1e-8 * std::fabs(a["F_C"].get<double>())) << "step " << k + 1;
+    ASSERT_TRUE(b.contains("iterations"));
+    EXPECT_LE(b["residual"].get<double>(), 1e-11);
+  }
+  EXPECT_EQ(it.extra["solver"]["factorizations"].get<int>(), 0);
+  EXPECT_GT(it.extra["solver"]["iterations"].get<long long>(), 0);
+}
+
+// A run that fracture.max_events stops keeps its last state as the last snapshot.
+TEST(ThreePointBending, MaxEventsStopWritesLastSnapshot) {
+  auto doc = ccmpd::testing::load_json("jobs/three_point_bending/coarse.json");
+  doc["fracture"]["max_events"] = 1;
+  doc["snapshots"] = {{"every", 0}, {"steps", {1}}};
+  const Result r = ccmpd::testing::run_or_fail(ccmpd::testing::parse_or_fail(doc));
+  ASSERT_FALSE(r.warnings.empty());
+  ASSERT_EQ(r.snapshots.size(), 2u);
+  EXPECT_EQ(r.snapshots.back().step, r.history.back()["step"].get<int>());
+  EXPECT_LT(r.history.back()["step"].get<int>(), 41);
 }

@@ -1,0 +1,86 @@
+#include "fracture/params.hpp"
+
+#include "spec/sections.hpp"
+
+namespace ccmpd::fracture {
+
+using nlohmann::json;
+
+const char* update_mode_name(UpdateMode m) {
+  return m == UpdateMode::woodbury ? "woodbury" : m == UpdateMode::gmres ? "gmres" : "refactorize";
+}
+
+namespace {
+
+UpdateMode update_mode(const std::string& s, UpdateMode fallback) {
+  if (s == "woodbury") return UpdateMode::woodbury;
+  if (s == "gmres") return UpdateMode::gmres;
+  if (s == "refactorize") return UpdateMode::refactorize;
+  return fallback;
+}
+
+bool iterative(const json& solver) {
+  const std::string t = solver.value("type", std::string("direct"));
+  return t == "iterative" || t == "bicgstab";
+}
+
+}  // namespace
+
+void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Params& p) {
+  const json& load = object_or_empty(d, "loading");
+  p.final_displacement = load.value("final_displacement", defaults.final_displacement);
+  p.steps = static_cast<int>(load.value("steps", static_cast<double>(defaults.steps)));
+  p.G0 = d.contains("material") ? d["material"].value("G0", 0.0) : 0.0;
+  const json& fr = object_or_empty(d, "fracture");
+  p.s0 = fr.contains("s0") ? fr["s0"].get<double>() : s0_of_G0;
+  p.break_tolerance = fr.value("break_tolerance", 1e-9);
+  p.max_events = static_cast<int>(fr.value("max_events", 100000.0));
+  p.seed_radius = fr.value("seed_radius", defaults.seed_radius);
+  p.seed_fraction = fr.value("seed_fraction", 0.5);
+  p.scheme2 = fr.value("scheme2", true);
+  SolverParams& s = p.solver;
+  s.update = update_mode(fr.value("update", std::string()), defaults.update);
+  s.update_rank = static_cast<int>(fr.value("update_rank", 600.0));
+  s.update_new_rows = static_cast<int>(fr.value("update_new_rows", 0.0));
+  s.update_iterations = static_cast<int>(fr.value("update_iterations", static_cast<double>(defaults.update_iterations)));
+  s.lu_residual_tol = defaults.lu_residual_tol;
+  s.metis = defaults.metis;
+  const json& so = object_or_empty(d, "solver");
+  s.type = iterative(so) ? SolverType::iterative : SolverType::direct;
+  s.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
+  s.tolerance = so.value("tolerance", 1e-10);
+  s.max_iterations = static_cast<int>(so.value("max_iterations", 5000.0));
+  p.snapshot_steps = snapshot_steps(d, p.steps, defaults.snapshot_count);
+}
+
+std::vector<Error> check_params(const json& d, const Params& p, const char* scene) {
+  std::vector<Error> errors;
+  const json& fr = object_or_empty(d, "fracture");
+  const bool has_G0 = d.contains("material") && d["material"].contains("G0");
+  if (!has_G0 && !fr.contains("s0"))
+    errors.push_back({"/material/G0", std::string(scene) + " needs the fracture energy G0 (or fracture.s0)"});
+  // Row updates and GMRES work on an LU factorization, which the iterative backend does not have.
+  if (p.solver.type == SolverType::iterative && fr.contains("update") && fr["update"] != "refactorize")
+    errors.push_back({"/fracture/update", "\"" + fr["update"].get<std::string>() +
+                                              "\" updates an LU factorization: it needs solver.type \"direct\" (the iterative solver "
+                                              "warm-starts every solve instead; use \"refactorize\" or leave fracture.update out)"});
+  if (p.steps < 1) errors.push_back({"/loading/steps", "must be at least 1"});
+  if ((has_G0 || fr.contains("s0")) && !(p.s0 > 0.0)) errors.push_back({"/fracture/s0", "the critical stretch must be positive"});
+  return errors;
+}
+
+json describe(const Params& p) {
+  const SolverParams& s = p.solver;
+  return {{"s0", p.s0},
+          {"break_tolerance", p.break_tolerance},
+          {"max_events", p.max_events},
+          {"seed_radius", p.seed_radius},
+          {"seed_fraction", p.seed_fraction},
+          {"scheme2", p.scheme2},
+          {"update", update_mode_name(s.update)},
+          {"update_rank", s.update_rank},
+          {"update_new_rows", s.update_new_rows},
+          {"update_iterations", s.update_iterations}};
+}
+
+}  // namespace ccmpd::fracture

@@ -1,0 +1,72 @@
+#pragma once
+// The parameters of the sequentially linear crack driver (spec sections `loading`, `fracture`,
+// `solver`, `snapshots`), shared by the 2D and 3D crack scenes; each scene gives its defaults.
+#include <nlohmann/json.hpp>
+
+#include <vector>
+
+#include "core/error.hpp"
+
+namespace ccmpd::fracture {
+
+/// How a K that changed (broken bonds, switched nodes) is solved with a direct backend
+/// (fracture.update): Woodbury row updates of the last LU, GMRES preconditioned by the last LU,
+/// or a fresh factorization.
+enum class UpdateMode { woodbury, gmres, refactorize };
+const char* update_mode_name(UpdateMode m);
+
+/// solver.type: UMFPACK LU ("direct") or preconditioned BiCGSTAB ("iterative", also "bicgstab").
+enum class SolverType { direct, iterative };
+enum class Preconditioner { jacobi, ilut };
+
+struct SolverParams {
+  SolverType type = SolverType::direct;
+  Preconditioner preconditioner = Preconditioner::jacobi;
+  double tolerance = 1e-10;          // iterative: relative residual
+  int max_iterations = 5000;         // iterative
+  UpdateMode update = UpdateMode::woodbury;
+  int update_rank = 600;             // woodbury: most rows changed since the last factorization
+  int update_new_rows = 0;           // woodbury: most rows one change may add (0: update_rank / 2)
+  int update_iterations = 8;         // gmres: at most this many iterations, else refactorize
+  double lu_residual_tol = 1e-10;    // direct: refine the LU solve while above this
+  bool metis = false;                // direct: METIS ordering
+};
+
+/// The scene's defaults where the spec is silent.
+struct Defaults {
+  double final_displacement = 0.0;
+  int steps = 1;
+  double seed_radius = 0.0;
+  UpdateMode update = UpdateMode::woodbury;
+  int update_iterations = 8;
+  int snapshot_count = 10;           // snapshots every steps / snapshot_count steps
+  double lu_residual_tol = 1e-10;
+  bool metis = false;
+};
+
+struct Params {
+  double final_displacement = 0.0;   // |u| at the loaded dof at the last step
+  int steps = 1;
+  double G0 = 0.0;
+  double s0 = 0.0;                   // critical stretch (fracture.s0 or from G0)
+  double break_tolerance = 1e-9;     // break every bond with s >= (1 - tol) s_max at once
+  int max_events = 100000;           // bond-breaking re-solves in the whole run
+  double seed_radius = 0.0;          // PD seed around the pre-crack or notch tip
+  double seed_fraction = 0.5;        // seed when the FEM field stretches a tip bond to this * s0
+  bool scheme2 = true;               // post-process with the scheme 2 typing (2 delta)
+  SolverParams solver;
+  std::vector<int> snapshot_steps;   // steps whose node fields go to the run file
+};
+
+/// Fills the driver's part of `p` from the spec document `d`; `s0_of_G0` is the model's critical
+/// stretch for the material's G0 (used when fracture.s0 is absent).
+void read_params(const nlohmann::json& d, const Defaults& defaults, double s0_of_G0, Params& p);
+
+/// The refusals common to both crack scenes: G0 or s0 present, a positive s0, at least one step,
+/// and a fracture.update that the solver type has.
+std::vector<Error> check_params(const nlohmann::json& d, const Params& p, const char* scene);
+
+/// The `fracture` block of the result's scene_parameters.
+nlohmann::json describe(const Params& p);
+
+}  // namespace ccmpd::fracture

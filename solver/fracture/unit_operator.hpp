@@ -1,0 +1,203 @@
+#pragma once
+// One typing's operator for the unit load (the loaded dof prescribed to its unit value) and its
+// solution u, with the reactions F = K u on every dof. The base: K0 (unconstrained, kept for the
+// reactions), its reduced system and the backend's solve. A later bond state or typing changes only
+// the rows of the nodes that the change reaches; with fracture.update "woodbury" those rows are
+// recomputed from the laws (assemble_row), and their differences to K0 enter a Woodbury update of
+// the base LU until their number exceeds fracture.update_rank, when K is assembled and factorized
+// again. Otherwise every change assembles K and hands K_ff to the backend (which may try GMRES on
+// its last LU first).
+//
+// Model: lps::Model (2D) or lps3d::Model (3D), with dim, nodes(), S(), kind, alive, bond_row(p),
+// neighbour(p, s), and found by argument-dependent lookup assemble(m) and assemble_row(m, p, blocks).
+#include <cmath>
+#include <map>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "linalg/constraints.hpp"
+#include "core/elapsed.hpp"
+#include "fracture/reduced_solver.hpp"
+#include "linalg/woodbury.hpp"
+
+namespace ccmpd::fracture {
+
+template <class Model, class Block>
+class UnitOperator {
+ public:
+  static constexpr std::size_t dim = Model::dim;
+
+  UnitOperator(const SolverParams& p, Progress& progress) : P_(p), backend_(make_reduced_solver(p, progress)) {}
+
+  std::optional<std::vector<Error>> solve(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
+
+  /// The other typing's solution as the warm start of an iterative backend.
+  void warm_start_from(const UnitOperator& other) { u_free_ = other.u_free_; }
+
+  std::vector<double> u, F;
+  LastSolve last;
+  long long nnz() const { return K0_.nonZeros(); }
+  std::size_t free_dofs() const { return sys_.free_dofs.size(); }
+  std::string backend_name() const { return backend_->name(); }
+
+ private:
+  const SolverParams& P_;
+  std::unique_ptr<ReducedSolver> backend_;
+  CsrMatrix K0_;
+  ConstrainedSystem sys_;
+  std::unique_ptr<WoodburyRowUpdate> upd_;
+  std::vector<double> rhs0_, value_of_dof_, u_free_;  // base right-hand side; prescribed value per dof (NaN: free)
+  std::vector<std::uint8_t> alive_seen_;              // the bond state and typing the rows describe
+  std::vector<NodeKind> kind_seen_;
+  std::map<std::size_t, SparseRow> patch_;            // dof -> (K - K0) row, full indexing
+
+  std::optional<std::vector<Error>> assemble_and_solve(const Model& model, const std::vector<DofConstraint>& bc, double fraction,
+                                                       SolveCounters& c);
+  bool update_rows(const Model& model, SolveCounters& c);  // false: refactorize (rank or new-row budget spent)
+  void finish(const std::vector<double>& x, std::size_t ndofs);
+};
+
+template <class Model, class Block>
+void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_t ndofs) {
+  u = expand(sys_, x, 1.0, ndofs);
+  F = apply_operator(K0_, u);
+  for (const auto& [dof, row] : patch_)
+    for (std::size_t t = 0; t < row.cols.size(); ++t) F[dof] += row.vals[t] * u[static_cast<std::size_t>(row.cols[t])];
+}
+
+template <class Model, class Block>
+std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve(const Model& model, const std::vector<DofConstraint>& bc,
+                                                                    double fraction, SolveCounters& c) {
+  if (P_.update != UpdateMode::woodbury || upd_ == nullptr) return assemble_and_solve(model, bc, fraction, c);
+  const auto tr = Clock::now();
+  const bool fits = update_rows(model, c);
+  c.rows_s += seconds_since(tr);
+  if (!fits) return assemble_and_solve(model, bc, fraction, c);
+  std::vector<double> rhs = rhs0_;
+  for (const auto& [dof, row] : patch_) {
+    const long f = sys_.free_of_dof[dof];
+    if (f < 0) continue;
+    for (std::size_t t = 0; t < row.cols.size(); ++t) {
+      const double v = value_of_dof_[static_cast<std::size_t>(row.cols[t])];
+      if (!std::isnan(v)) rhs[static_cast<std::size_t>(f)] -= row.vals[t] * v;
+    }
+  }
+  const long long columns_before = upd_->stats().columns;  // W's columns are solved lazily, in solve()
+  auto x = upd_->solve(rhs, kUpdateTol);
+  c.woodbury_columns += upd_->stats().columns - columns_before;
+  if (!x) return assemble_and_solve(model, bc, fraction, c);  // capacitance ill-conditioned or residual: start afresh
+  const auto& st = upd_->stats();
+  ++c.solves;
+  ++c.woodbury_solves;
+  c.woodbury_s += st.solve_s;
+  c.woodbury_max_rank = std::max(c.woodbury_max_rank, static_cast<int>(upd_->rank()));
+  c.min_capacitance_rcond = std::min(c.min_capacitance_rcond, st.capacitance_rcond);
+  c.worst_residual = std::max(c.worst_residual, st.residual);
+  last = {st.residual, 0};
+  u_free_ = *x;
+  finish(*x, dim * model.nodes());
+  alive_seen_ = model.alive;
+  kind_seen_ = model.kind;
+  return std::nullopt;
+}
+
+template <class Model, class Block>
+bool UnitOperator<Model, Block>::update_rows(const Model& model, SolveCounters& c) {
+  const std::size_t n = model.nodes(), S = model.S();
+  // Rows a change can reach: a node's own kind; a bond (p, s) enters m_p, theta_p and the rows of p
+  // and of every node whose family holds p (theta_p in their t_ji).
+  std::vector<std::uint8_t> mark(n, 0);
+  for (std::size_t p = 0; p < n; ++p) {
+    if (model.kind[p] != kind_seen_[p]) mark[p] = 1;
+    const long row = model.bond_row(p);
+    if (row < 0) continue;
+    bool bond_changed = false;
+    for (std::size_t s = 0; s < S && !bond_changed; ++s)
+      bond_changed = model.alive[static_cast<std::size_t>(row) + s] != alive_seen_[static_cast<std::size_t>(row) + s];
+    if (!bond_changed) continue;
+    mark[p] = 1;
+    for (std::size_t s = 0; s < S; ++s)
+      if (const long q = model.neighbour(p, s); q >= 0) mark[static_cast<std::size_t>(q)] = 1;
+  }
+  std::vector<Block> blocks;
+  SparseRow full[dim], reduced;
+  std::vector<std::pair<int, SparseRow>> rows;  // reduced row -> its delta, applied below
+  std::size_t fresh = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    if (mark[p] == 0) continue;
+    ++c.rows_recomputed;
+    assemble_row(model, p, blocks);
+    for (std::size_t a = 0; a < dim; ++a) {
+      const std::size_t dof = dim * p + a;
+      // delta = new row - K0 row over the union of both patterns (both ascending).
+      SparseRow& d = full[a];
+      d.cols.clear();
+      d.vals.clear();
+      const int* ci = K0_.innerIndexPtr() + K0_.outerIndexPtr()[dof];
+      const double* cv = K0_.valuePtr() + K0_.outerIndexPtr()[dof];
+      const int len = K0_.outerIndexPtr()[dof + 1] - K0_.outerIndexPtr()[dof];
+      int k = 0;
+      auto emit = [&](int col, double v) {
+        if (v != 0.0) { d.cols.push_back(col); d.vals.push_back(v); }
+      };
+      for (const auto& blk : blocks)
+        for (std::size_t b = 0; b < dim; ++b) {
+          const int col = static_cast<int>(dim * blk.q + b);
+          const double nv = blk.b[dim * a + b];
+          while (k < len && ci[k] < col) { emit(ci[k], -cv[k]); ++k; }
+          if (k < len && ci[k] == col) { emit(col, nv - cv[k]); ++k; }
+          else emit(col, nv);
+        }
+      while (k < len) { emit(ci[k], -cv[k]); ++k; }
+      if (d.cols.empty()) patch_.erase(dof); else patch_[dof] = d;
+      const long f = sys_.free_of_dof[dof];
+      if (f < 0) continue;  // a constrained row: only its reaction uses the patch
+      reduced.cols.clear();
+      reduced.vals.clear();
+      for (std::size_t t = 0; t < d.cols.size(); ++t)
+        if (const long fc = sys_.free_of_dof[static_cast<std::size_t>(d.cols[t])]; fc >= 0) {
+          reduced.cols.push_back(static_cast<int>(fc));
+          reduced.vals.push_back(d.vals[t]);
+        }
+      if (!reduced.cols.empty() && !upd_->has_row(static_cast<int>(f))) ++fresh;
+      rows.emplace_back(static_cast<int>(f), reduced);
+    }
+  }
+  // One change with more new rows than this (the PD seed: hundreds) is cheaper refactorized. The
+  // rows of the first change after a factorization are all new, yet the events that follow reuse
+  // them, so the budget is not a per-event cost comparison (that would refactorize every event).
+  const std::size_t budget = P_.update_new_rows > 0 ? static_cast<std::size_t>(P_.update_new_rows) : upd_->max_rank() / 2;
+  if (fresh > budget) return false;
+  for (auto& [f, d] : rows)
+    if (!upd_->set_row(f, std::move(d))) return false;
+  return true;
+}
+
+template <class Model, class Block>
+std::optional<std::vector<Error>> UnitOperator<Model, Block>::assemble_and_solve(const Model& model, const std::vector<DofConstraint>& bc,
+                                                                                 double fraction, SolveCounters& c) {
+  const std::size_t ndofs = dim * model.nodes();
+  upd_.reset();
+  patch_.clear();
+  auto t = Clock::now();
+  K0_ = assemble(model);
+  c.assemble_s += seconds_since(t);
+  t = Clock::now();
+  auto sys = reduce(K0_, bc);
+  if (!sys) return sys.errors();
+  sys_ = std::move(*sys);
+  value_of_dof_.assign(ndofs, std::nan(""));
+  for (const auto& k : sys_.constraints) value_of_dof_[k.dof] = k.value;
+  c.reduce_s += seconds_since(t);
+  rhs0_ = reduced_rhs(sys_, 1.0);
+  alive_seen_ = model.alive;
+  kind_seen_ = model.kind;
+  if (auto e = backend_->solve(sys_.Kff, rhs0_, u_free_, fraction, c, last)) return e;
+  finish(u_free_, ndofs);
+  if (SparseLU* lu = backend_->factorization(); lu != nullptr && P_.update == UpdateMode::woodbury && P_.update_rank > 0)
+    upd_ = std::make_unique<WoodburyRowUpdate>(*lu, sys_.Kff, static_cast<std::size_t>(P_.update_rank));
+  return std::nullopt;
+}
+
+}  // namespace ccmpd::fracture
