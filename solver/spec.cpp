@@ -363,9 +363,46 @@ class LocatingSax final : public nlohmann::json_sax<json> {
   }
 };
 
+constexpr std::size_t kMaxJsonDepth = 64;
+
+// nlohmann parses iteratively, but copying, comparing, dumping and schema checks recurse once per
+// level: a body of 100,000 nested arrays overflows the stack later on. One pass over the raw text
+// (brackets outside strings) finds where a document opens its 65th level; returns the length of
+// the text before the container at depth 64 there, or npos when the nesting stays within the limit.
+std::size_t too_deep(const std::string& text) {
+  std::size_t depth = 0, deepest_open = 0;
+  bool in_string = false, escaped = false;
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const char ch = text[i];
+    if (in_string) {
+      if (escaped) escaped = false;
+      else if (ch == '\\') escaped = true;
+      else if (ch == '"') in_string = false;
+    } else if (ch == '"') {
+      in_string = true;
+    } else if (ch == '[' || ch == '{') {
+      if (++depth == kMaxJsonDepth) deepest_open = i;
+      if (depth > kMaxJsonDepth) return deepest_open;
+    } else if ((ch == ']' || ch == '}') && depth > 0) {
+      --depth;
+    }
+  }
+  return std::string::npos;
+}
+
 }  // namespace
 
 Outcome<json> parse_json_text(const std::string& text) {
+  if (const std::size_t prefix = too_deep(text); prefix != std::string::npos) {
+    // The prefix ends where the container at depth 64 begins: locating the parse error at its end
+    // names that container's pointer.
+    LocatingSax sax;
+    try {
+      json::sax_parse(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(prefix), &sax);
+    } catch (const json::exception&) {
+    }
+    return Error{sax.pointer(), "nested deeper than " + std::to_string(kMaxJsonDepth) + " levels of arrays and objects"};
+  }
   json doc;
   try {
     doc = json::parse(text, nullptr, false);  // no exceptions: a discarded value on any error
