@@ -145,7 +145,7 @@ bool within(double candidate, double baseline, const Tolerance& t) {
 json study_snapshot(const StudyRow& study, const std::vector<StudyPointRow>& points) {
   json snap;
   snap["study"] = study_ref(study.id);
-  snap["name"] = study.doc.value("name", study_ref(study.id));
+  snap["name"] = study_text(study.doc, "name", study_ref(study.id));
   snap["mode"] = study.mode;
   snap["hash"] = study.hash;
   std::set<std::string> versions;

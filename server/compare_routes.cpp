@@ -25,12 +25,12 @@ struct Routes {
 
   static void send_json(httplib::Response& res, int status, const json& body) {
     res.status = status;
-    res.set_content(body.dump(2) + "\n", "application/json");
+    res.set_content(response_body(body), "application/json");
   }
   static void send_problem(httplib::Response& res, const httplib::Request& req, int status, const std::string& title,
                            const std::vector<Error>& errors) {
     res.status = status;
-    res.set_content(problem(status, title, format_errors(errors), errors, req.path).dump(2) + "\n", "application/problem+json");
+    res.set_content(response_body(problem(status, title, format_errors(errors), errors, req.path)), "application/problem+json");
   }
   static int status_of(const std::vector<Error>& errors) {
     if (errors.empty()) return 500;
@@ -63,8 +63,8 @@ struct Routes {
   }
 
   static bool body(const httplib::Request& req, httplib::Response& res, json& out) {
-    out = json::parse(req.body, nullptr, false);
-    if (out.is_discarded() || !out.is_object()) {
+    if (!read_json_body(req, res, out)) return false;
+    if (!out.is_object()) {
       send_problem(res, req, 400, "Malformed JSON", {Error{"", "the request body must be a JSON object", ErrorKind::invalid_spec}});
       return false;
     }

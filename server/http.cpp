@@ -3,7 +3,9 @@
 #include <httplib.h>
 #include <openssl/crypto.h>
 
+#include <cstdio>
 #include <fstream>
+#include <optional>
 #include <regex>
 #include <sstream>
 
@@ -12,6 +14,7 @@
 #include "server_generated.hpp"
 #include "service.hpp"
 #include "spec.hpp"
+#include "sweep.hpp"
 #include "text_file.hpp"
 #include "web.hpp"
 
@@ -39,7 +42,103 @@ std::string slug(int status) {
   }
 }
 
+/// Strict UTF-8 (RFC 3629): no overlong forms, no surrogates, nothing above U+10FFFF.
+bool valid_utf8(const std::string& s) {
+  const auto* p = reinterpret_cast<const unsigned char*>(s.data());
+  const auto* end = p + s.size();
+  while (p < end) {
+    const unsigned char c = *p;
+    std::size_t n = 0;
+    unsigned char lo = 0x80, hi = 0xbf;  // the range of the second byte
+    if (c < 0x80) { ++p; continue; }
+    if (c >= 0xc2 && c <= 0xdf) n = 1;
+    else if (c == 0xe0) { n = 2; lo = 0xa0; }
+    else if (c >= 0xe1 && c <= 0xec) n = 2;
+    else if (c == 0xed) { n = 2; hi = 0x9f; }
+    else if (c >= 0xee && c <= 0xef) n = 2;
+    else if (c == 0xf0) { n = 3; lo = 0x90; }
+    else if (c >= 0xf1 && c <= 0xf3) n = 3;
+    else if (c == 0xf4) { n = 3; hi = 0x8f; }
+    else return false;
+    if (static_cast<std::size_t>(end - p) <= n) return false;
+    if (p[1] < lo || p[1] > hi) return false;
+    for (std::size_t k = 2; k <= n; ++k)
+      if (p[k] < 0x80 || p[k] > 0xbf) return false;
+    p += n + 1;
+  }
+  return true;
+}
+
+/// Why the decoded path or a query parameter cannot be handled, if so. Checked before routing so
+/// that no handler (or log line) ever sees such bytes.
+std::optional<std::string> unusable_text(const httplib::Request& req) {
+  if (!valid_utf8(req.path)) return "the request path is not valid UTF-8";
+  for (unsigned char ch : req.path) {
+    if (ch < 0x20 || ch == 0x7f) {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "0x%02x", ch);
+      return std::string("the request path contains the control character ") + hex;
+    }
+  }
+  for (const auto& [key, value] : req.params) {
+    if (!valid_utf8(key)) return "a query parameter name is not valid UTF-8";
+    if (!valid_utf8(value)) return "the query parameter '" + key + "' is not valid UTF-8";
+  }
+  return std::nullopt;
+}
+
+/// Printable ASCII for a log line (other bytes as \xNN), at most limit bytes of the input.
+std::string printable(const std::string& s, std::size_t limit = 300) {
+  std::string out;
+  for (std::size_t i = 0; i < s.size() && i < limit; ++i) {
+    const auto ch = static_cast<unsigned char>(s[i]);
+    if (ch >= 0x20 && ch < 0x7f) {
+      out += static_cast<char>(ch);
+    } else {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02x", ch);
+      out += hex;
+    }
+  }
+  if (s.size() > limit) out += "...";
+  return out;
+}
+
+void send_problem(httplib::Response& res, const httplib::Request& req, int status, const std::string& title,
+                  const std::string& detail, const std::vector<Error>& errors = {}) {
+  res.status = status;
+  res.set_content(response_body(problem(status, title, detail, errors, req.path)), kProblemType);
+}
+
+// What the error and exception handlers send when even building a problem document failed (the
+// status line still says which error it is).
+constexpr const char* kLastResortProblem =
+    "{\n  \"type\": \"https://ccmpd.invalid/problems/error\",\n  \"title\": \"Error\",\n"
+    "  \"detail\": \"the error response could not be built\"\n}\n";
+
 }  // namespace
+
+std::string response_body(const json& body) {
+  return body.dump(2, ' ', false, json::error_handler_t::replace) + "\n";
+}
+
+bool read_json_body(const httplib::Request& req, httplib::Response& res, json& out) {
+  // parse_json_text never throws (a number like 1e999 overflows a double: nlohmann's out_of_range
+  // must not become a 500), limits the nesting depth and names the pointer where it stopped.
+  auto parsed = parse_json_text(req.body);
+  if (!parsed) {
+    const Error& e = parsed.errors().front();
+    // Its syntax errors start "not valid JSON"; anything else it refuses is well-formed JSON
+    // beyond a limit (nesting depth).
+    if (e.reason.rfind("not valid JSON", 0) == 0)
+      send_problem(res, req, 400, "Malformed JSON", "the request body is not valid JSON: " + e.reason, {{e.pointer, e.reason}});
+    else
+      send_problem(res, req, 422, "Unprocessable JSON", "the request body is refused: " + e.reason, {{e.pointer, e.reason}});
+    return false;
+  }
+  out = std::move(*parsed);
+  return true;
+}
 
 json problem(int status, const std::string& title, const std::string& detail, const std::vector<Error>& errors,
              const std::string& instance) {
@@ -71,12 +170,7 @@ struct HttpService::Impl {
 
   static void send_json(httplib::Response& res, int status, const json& body) {
     res.status = status;
-    res.set_content(body.dump(2) + "\n", "application/json");
-  }
-  static void send_problem(httplib::Response& res, const httplib::Request& req, int status, const std::string& title,
-                           const std::string& detail, const std::vector<Error>& errors = {}) {
-    res.status = status;
-    res.set_content(problem(status, title, detail, errors, req.path).dump(2) + "\n", kProblemType);
+    res.set_content(response_body(body), "application/json");
   }
 
   bool authorised(const httplib::Request& req) const {
@@ -88,6 +182,11 @@ struct HttpService::Impl {
 
   /// Runs before any body is read: refuses what cpp-httplib 0.11.4 would read unbounded.
   httplib::Server::HandlerResponse pre_route(const httplib::Request& req, httplib::Response& res) {
+    if (const auto why = unusable_text(req)) {
+      res.set_header("Connection", "close");  // a body, if any, is left unread
+      send_problem(res, req, 400, "Bad Request", *why);
+      return httplib::Server::HandlerResponse::Handled;
+    }
     if (req.has_header("Transfer-Encoding")) {
       res.set_header("Connection", "close");
       send_problem(res, req, 411, "Length Required",
@@ -137,20 +236,6 @@ struct HttpService::Impl {
       return httplib::Server::HandlerResponse::Handled;
     }
     return httplib::Server::HandlerResponse::Unhandled;
-  }
-
-  /// Parses a JSON request body; sends 400 and returns false when malformed.
-  static bool parse_body(const httplib::Request& req, httplib::Response& res, json& out) {
-    // parse_json_text never throws (a number like 1e999 overflows a double: nlohmann's out_of_range
-    // must not become a 500) and names the pointer where parsing stopped (issue 9).
-    auto parsed = parse_json_text(req.body);
-    if (!parsed) {
-      const Error& e = parsed.errors().front();
-      send_problem(res, req, 400, "Malformed JSON", "the request body is not valid JSON: " + e.reason, {{e.pointer, e.reason}});
-      return false;
-    }
-    out = std::move(*parsed);
-    return true;
   }
 
   static bool flag(const httplib::Request& req, const char* name) {
@@ -230,7 +315,7 @@ struct HttpService::Impl {
 
     server.Get("/v1/schemas/spec", [](const Request&, Response& res) {
       res.status = 200;
-      res.set_content(spec_schema().dump(2) + "\n", "application/schema+json");
+      res.set_content(response_body(spec_schema()), "application/schema+json");
     });
 
     server.Get("/v1/openapi.json", [](const Request&, Response& res) {
@@ -240,7 +325,7 @@ struct HttpService::Impl {
 
     server.Post("/v1/jobs", [this](const Request& req, Response& res) {
       json body;
-      if (!parse_body(req, res, body)) return;
+      if (!read_json_body(req, res, body)) return;
       auto submitted = submit_job(store, body, flag(req, "force"));
       if (!submitted) {
         return send_problem(res, req, 422, "Invalid Spec", format_errors(submitted.errors()), submitted.errors());
@@ -313,7 +398,7 @@ struct HttpService::Impl {
 
     server.Post("/v1/studies", [this](const Request& req, Response& res) {
       json body;
-      if (!parse_body(req, res, body)) return;
+      if (!read_json_body(req, res, body)) return;
       auto submitted = submit_study(store, body, flag(req, "force"));
       if (!submitted) {
         return send_problem(res, req, 422, "Invalid Study", format_errors(submitted.errors()), submitted.errors());
@@ -346,7 +431,7 @@ struct HttpService::Impl {
         list.push_back(v);
       }
       const bool done = counts["queued"] == 0 && counts["running"] == 0;
-      send_json(res, 200, {{"id", study_ref(study->id)}, {"name", study->doc.value("name", "")}, {"mode", study->mode},
+      send_json(res, 200, {{"id", study_ref(study->id)}, {"name", study_text(study->doc, "name")}, {"mode", study->mode},
                            {"counts", counts}, {"done", done}, {"points", list},
                            {"links", {{"report", "/v1/studies/" + study_ref(study->id) + "/report"}}}});
     });
@@ -377,27 +462,40 @@ struct HttpService::Impl {
     server.set_keep_alive_max_count(20);
     server.set_read_timeout(10, 0);
     server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });
+    // cpp-httplib calls both handlers outside its own try blocks: an exception escaping either
+    // ends the process, so neither may throw.
     server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
-      if (!res.body.empty()) return;
-      const std::string title = res.status == 400 ? "Bad Request" : res.status == 404 ? "Not Found"
-                                : res.status == 405 ? "Method Not Allowed" : res.status == 413 ? "Payload Too Large"
-                                : res.status == 414 ? "URI Too Long" : "Error";
-      const std::string detail = res.status == 404 ? "no such resource: " + req.method + " " + req.path
-                                                   : "the request could not be processed: " + req.method + " " + req.path;
-      res.set_content(problem(res.status, title, detail, {}, req.path).dump(2) + "\n", kProblemType);
+      try {
+        if (!res.body.empty()) return;
+        const std::string title = res.status == 400 ? "Bad Request" : res.status == 404 ? "Not Found"
+                                  : res.status == 405 ? "Method Not Allowed" : res.status == 413 ? "Payload Too Large"
+                                  : res.status == 414 ? "URI Too Long" : "Error";
+        const std::string detail = res.status == 404 ? "no such resource: " + req.method + " " + req.path
+                                                     : "the request could not be processed: " + req.method + " " + req.path;
+        res.set_content(response_body(problem(res.status, title, detail, {}, req.path)), kProblemType);
+      } catch (...) {
+        res.set_content(kLastResortProblem, kProblemType);
+      }
     });
     server.set_exception_handler([](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
-      std::string what = "unknown error";
       try {
-        if (ep) std::rethrow_exception(ep);
-      } catch (const std::exception& e) {
-        what = e.what();
+        std::string what = "unknown error";
+        try {
+          if (ep) std::rethrow_exception(ep);
+        } catch (const std::exception& e) {
+          what = e.what();
+        } catch (...) {
+        }
+        const bool store_error = what.rfind("sqlite:", 0) == 0;
+        res.status = store_error ? 503 : 500;
+        std::fprintf(stderr, "ccmpd: serve: %d %s %s: %s\n", res.status, printable(req.method, 16).c_str(), printable(req.path).c_str(),
+                     printable(what).c_str());
+        res.set_content(response_body(problem(res.status, store_error ? "Store Unavailable" : "Internal Error", what, {}, req.path)),
+                        kProblemType);
       } catch (...) {
+        res.status = 500;
+        res.set_content(kLastResortProblem, kProblemType);
       }
-      const bool store_error = what.rfind("sqlite:", 0) == 0;
-      res.status = store_error ? 503 : 500;
-      res.set_content(problem(res.status, store_error ? "Store Unavailable" : "Internal Error", what, {}, req.path).dump(2) + "\n",
-                      kProblemType);
     });
     routes();
     register_comparison_routes(server, store, config.db_path);  // issue 8

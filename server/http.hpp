@@ -13,6 +13,11 @@
 
 #include "store.hpp"
 
+namespace httplib {
+struct Request;
+struct Response;
+}  // namespace httplib
+
 namespace ccmpd::server {
 
 struct HttpConfig {
@@ -26,6 +31,14 @@ struct HttpConfig {
 /// Problem document (RFC 9457).
 nlohmann::json problem(int status, const std::string& title, const std::string& detail,
                        const std::vector<Error>& errors = {}, const std::string& instance = "");
+
+/// The text of every JSON response: indented, newline-terminated, and invalid UTF-8 in any string
+/// (echoed paths, queries, messages) replaced by U+FFFD instead of throwing.
+std::string response_body(const nlohmann::json& body);
+
+/// Parses a request body with parse_json_text. On failure answers problem+json (400 when it is not
+/// JSON, 422 when it is nested too deeply) naming the pointer, and returns false.
+bool read_json_body(const httplib::Request& req, httplib::Response& res, nlohmann::json& out);
 
 class HttpService {
  public:

@@ -7,6 +7,8 @@
 #include <set>
 #include <sstream>
 
+#include "sweep.hpp"
+
 namespace ccmpd::server {
 
 double loglog_slope(const std::vector<double>& x, const std::vector<double>& y) {
@@ -74,7 +76,7 @@ std::string num(const json& v) {
 json study_report(const StudyRow& study, const std::vector<StudyPointRow>& points) {
   json report;
   report["study"] = study_ref(study.id);
-  report["name"] = study.doc.value("name", "");
+  report["name"] = study_text(study.doc, "name");
   report["mode"] = study.mode;
   json keys = json::array();
   if (study.doc.contains("sweep") && study.doc["sweep"].is_object())

@@ -17,6 +17,12 @@ std::string escape_pointer_token(const std::string& token) {
   return out;
 }
 
+std::string study_text(const json& study, const char* key, const std::string& fallback) {
+  if (!study.is_object()) return fallback;
+  const auto it = study.find(key);
+  return it != study.end() && it->is_string() ? it->get<std::string>() : fallback;
+}
+
 namespace {
 
 Error invalid(std::string pointer, std::string reason) { return Error{std::move(pointer), std::move(reason), ErrorKind::invalid_spec}; }
@@ -61,7 +67,15 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
       errors.push_back(invalid("/mode", "must be \"product\" or \"zip\""));
     else mode = study["mode"].get<std::string>();
   }
-  if (study.contains("name") && !study["name"].is_string()) errors.push_back(invalid("/name", "must be a string"));
+  // Both are listed and shown verbatim: strings of bounded size only.
+  const std::pair<const char*, std::size_t> texts[] = {{"name", kMaxStudyName}, {"description", kMaxStudyDescription}};
+  for (const auto& [key, limit] : texts) {
+    const auto it = study.find(key);
+    if (it == study.end()) continue;
+    if (!it->is_string()) errors.push_back(invalid(std::string("/") + key, "must be a string"));
+    else if (it->get_ref<const std::string&>().size() > limit)
+      errors.push_back(invalid(std::string("/") + key, "must be at most " + std::to_string(limit) + " bytes long"));
+  }
   json sweep = json::object();
   if (study.contains("sweep")) {
     if (!study["sweep"].is_object()) errors.push_back(invalid("/sweep", "must be an object of JSON Pointer -> array of values"));

@@ -17,6 +17,14 @@ namespace ccmpd::server {
 /// RFC 6901 escaping of one reference token ("~" -> "~0", "/" -> "~1").
 std::string escape_pointer_token(const std::string& token);
 
+/// Longest accepted study name and description, in bytes.
+inline constexpr std::size_t kMaxStudyName = 256;
+inline constexpr std::size_t kMaxStudyDescription = 4096;
+
+/// A study's name or description; fallback where the stored document (a row written before these
+/// were checked) holds no string there.
+std::string study_text(const json& study, const char* key, const std::string& fallback = "");
+
 /// A point before validation: the swept values and the spec document they give.
 struct SweepPoint {
   json values;  // {pointer: value}

@@ -13,6 +13,7 @@
 #include "report.hpp"
 #include "service.hpp"
 #include "store.hpp"
+#include "sweep.hpp"
 #include "web_embedded.hpp"
 
 namespace ccmpd::server {
@@ -44,12 +45,12 @@ std::string regex_escape(const std::string& s) {
 
 void send(httplib::Response& res, int status, const json& body) {
   res.status = status;
-  res.set_content(body.dump(2) + "\n", "application/json");
+  res.set_content(response_body(body), "application/json");
 }
 
 void not_found(const httplib::Request& req, httplib::Response& res, const std::string& detail) {
   res.status = 404;
-  res.set_content(problem(404, "Not Found", detail, {}, req.path).dump(2) + "\n", "application/problem+json");
+  res.set_content(response_body(problem(404, "Not Found", detail, {}, req.path)), "application/problem+json");
 }
 
 /// Counts, done flag and progress (finished points count 1, running ones their fraction). Reads
@@ -74,8 +75,8 @@ json study_summary(Store& store, const StudyRow& study) {
   }
   const std::string ref = study_ref(study.id);
   json v = {{"id", ref},
-            {"name", study.doc.value("name", "")},
-            {"description", study.doc.value("description", "")},
+            {"name", study_text(study.doc, "name")},
+            {"description", study_text(study.doc, "description")},
             {"mode", study.mode},
             {"created_at", study.created_at},
             {"points", npoints},

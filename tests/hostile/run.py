@@ -7,13 +7,17 @@ Generates COUNT (default 1000) malformed specs with generate.py into a temporary
 each through `ccmpd run SPEC --out DIR` and through `POST /v1/jobs` of one `ccmpd serve` on an
 ephemeral 127.0.0.1 port, and requires, for every spec: CLI exit 2, nothing on stdout, no DIR,
 and an error line on stderr naming the expected JSON Pointer (or a key below it); HTTP 400 or 422
-with application/problem+json whose errors name that pointer. Counts crashes (signals), 5xx,
-timeouts and wrong answers, prints a table per mutation, and exits 1 on any failure.
+with application/problem+json whose errors name that pointer. Then sends raw requests whose path
+or query is not valid UTF-8 (overlong, surrogate, truncated, stray bytes) or whose path holds
+control bytes: each must be a 4xx problem document that is valid UTF-8 JSON, never a dropped
+connection. Counts crashes (signals), 5xx, timeouts and wrong answers, prints a table per
+mutation, and exits 1 on any failure.
 """
 import collections
 import concurrent.futures
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -94,6 +98,75 @@ def run_http(port, path, expected):
     return "ok", ""
 
 
+# Fragments that are not valid UTF-8 once percent-decoded (or as raw bytes), and control bytes.
+BAD_UTF8 = [b"%FF", b"%fe%ff", b"%c0%ae%c0%ae", b"%c1%bf", b"%e0%80%af", b"%ed%a0%80", b"%f4%90%80%80",
+            b"%e2%82", b"%80", b"caf%e9", b"\xff", b"\xc0\xae", b"\xed\xbf\xbf", b"ok\xe2\x82"]
+CONTROL = [b"%00", b"a%00b", b"%1b%5b2J", b"%7f", b"%0d%0aX-Injected:%201", b"%09", b"\x00", b"\x1b", b"\x7f"]
+# (method, target template, whether control bytes are refused there: paths yes, query values no)
+TEMPLATES = [(b"GET", b"/%s", True), (b"GET", b"/v1/jobs/%s", True), (b"GET", b"/v1/jobs/j1/%s", True),
+             (b"GET", b"/v1/studies/%s/report", True), (b"POST", b"/v1/jobs/%s/cancel", True),
+             (b"GET", b"/v1/jobs?status=%s", False), (b"GET", b"/v1/jobs?%s=1", False),
+             (b"GET", b"/v1/studies/s1/report?format=%s", False), (b"POST", b"/v1/jobs?force=%s", False)]
+
+
+def hostile_requests():
+    """(method, target) of every raw request case."""
+    out = []
+    for method, template, in_path in TEMPLATES:
+        for fragment in BAD_UTF8 + (CONTROL if in_path else []):
+            out.append((method, template.replace(b"%s", fragment)))
+    return out
+
+
+def raw_request(port, method, target):
+    """Status, Content-Type and body of one request sent byte for byte; None when no answer came."""
+    body = b"{}" if method == b"POST" else b""
+    head = method + b" " + target + b" HTTP/1.1\r\nHost: t\r\nConnection: close\r\n"
+    if method == b"POST":
+        head += b"Content-Type: application/json\r\nContent-Length: %d\r\n" % len(body)
+    with socket.create_connection(("127.0.0.1", port), timeout=HTTP_TIMEOUT_S) as sock:
+        sock.sendall(head + b"\r\n" + body)
+        answer = b""
+        # Read by Content-Length: a request whose line cannot be parsed does not close the connection.
+        while True:
+            head, sep, payload = answer.partition(b"\r\n\r\n")
+            if sep:
+                fields = {}
+                for line in head.split(b"\r\n")[1:]:
+                    name, _, value = line.partition(b":")
+                    fields[name.strip().lower()] = value.strip().decode("latin-1")
+                if len(payload) >= int(fields.get(b"content-length", "0")):
+                    break
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            answer += chunk
+    if not answer.startswith(b"HTTP/1.1 ") or not sep:
+        return None
+    return int(answer[9:12]), fields.get(b"content-type", ""), payload
+
+
+def run_raw(port, method, target):
+    try:
+        answer = raw_request(port, method, target)
+    except Exception as e:  # connection reset / timeout
+        return "crash", repr(e)
+    if answer is None:
+        return "crash", "no HTTP answer"
+    status, ctype, payload = answer
+    if status >= 500:
+        return "5xx", "%d %s" % (status, payload[:200])
+    if not 400 <= status < 500:
+        return "wrong_status", "%d %s" % (status, payload[:200])
+    if not ctype.startswith("application/problem+json"):
+        return "content_type", ctype
+    try:
+        json.loads(payload.decode("utf-8"))  # strict: invalid UTF-8 raises
+    except ValueError:
+        return "bad_body", payload[:200]
+    return "ok", ""
+
+
 def start_server(ccmpd, work):
     port_file = os.path.join(work, "port")
     log = open(os.path.join(work, "server.log"), "wb")
@@ -131,6 +204,11 @@ def main():
                     results[what]["http_" + outcome] += 1
                     if outcome != "ok":
                         failures.append(("http", os.path.basename(path), what, outcome, why))
+                for method, target in hostile_requests():
+                    outcome, why = run_raw(port, method, target)
+                    results["http request"]["http_" + outcome] += 1
+                    if outcome != "ok":
+                        failures.append(("http", (method + b" " + target).decode("latin-1"), "http request", outcome, why))
                 for fut in concurrent.futures.as_completed(cli):
                     path, ptr, what = cli[fut]
                     outcome, why = fut.result()
@@ -150,12 +228,13 @@ def main():
         total = collections.Counter()
         for what in sorted(results):
             c = results[what]
-            n = sum(v for k, v in c.items() if k.startswith("cli_"))
+            n = max(sum(v for k, v in c.items() if k.startswith(side)) for side in ("cli_", "http_"))
             print("%-20s %6d %6d %6d" % (what, n, c["cli_ok"], c["http_ok"]))
             total.update(c)
         crashes = sum(v for k, v in total.items() if k.endswith("_crash") or k.endswith("_5xx") or k.endswith("_timeout"))
-        print("total: %d specs; cli ok %d, http ok %d; crashes/5xx/timeouts %d; other failures %d; %.1f s"
-              % (len(cases), total["cli_ok"], total["http_ok"], crashes, len(failures) - crashes, time.time() - t0))
+        print("total: %d specs and %d raw requests; cli ok %d, http ok %d; crashes/5xx/timeouts %d; other failures %d; %.1f s"
+              % (len(cases), len(hostile_requests()), total["cli_ok"], total["http_ok"], crashes, len(failures) - crashes,
+                 time.time() - t0))
         for f in failures[:40]:
             print("FAIL", *f)
         return 1 if failures else 0

@@ -9,6 +9,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <thread>
 
 #include "clock.hpp"
@@ -18,6 +19,7 @@
 #include "service.hpp"
 #include "spec.hpp"
 #include "store.hpp"
+#include "sweep.hpp"
 #include "test_support.hpp"
 #include "service_fixture.hpp"
 #include "worker.hpp"
@@ -364,4 +366,212 @@ TEST(Http, CancelWithoutABody) {
   EXPECT_EQ(raw_status(s.port(), "POST /v1/studies/s1/cancel HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 404 Not Found");
   // Any other body-carrying request without Content-Length would be read until the peer closes.
   EXPECT_EQ(raw_status(s.port(), "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n\r\n"), "HTTP/1.1 411 Length Required");
+}
+
+namespace {
+
+struct RawAnswer {
+  int status = 0;  // 0: no answer (the connection was dropped)
+  std::string content_type;
+  std::string body;
+};
+
+/// Sends raw bytes (with Connection: close) and reads the whole answer.
+RawAnswer raw_exchange(int port, const std::string& request) {
+  RawAnswer a;
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) { ::close(fd); return a; }
+  timeval tv{10, 0};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  for (std::size_t off = 0; off < request.size();) {
+    const ssize_t n = ::send(fd, request.data() + off, request.size() - off, MSG_NOSIGNAL);
+    if (n <= 0) break;
+    off += static_cast<std::size_t>(n);
+  }
+  std::string answer;
+  char buf[4096];
+  for (;;) {
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;
+    answer.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fd);
+  const auto head_end = answer.find("\r\n\r\n");
+  if (answer.rfind("HTTP/1.1 ", 0) != 0 || head_end == std::string::npos) return a;
+  a.status = std::atoi(answer.c_str() + 9);
+  const std::string head = answer.substr(0, head_end);
+  if (const auto k = head.find("\r\nContent-Type: "); k != std::string::npos)
+    a.content_type = head.substr(k + 16, head.find("\r\n", k + 2) - (k + 16));
+  a.body = answer.substr(head_end + 4);
+  return a;
+}
+
+std::string raw_get(const std::string& target) { return "GET " + target + " HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n"; }
+
+std::string raw_post(const std::string& target, const std::string& body) {
+  return "POST " + target + " HTTP/1.1\r\nHost: t\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: " +
+         std::to_string(body.size()) + "\r\n\r\n" + body;
+}
+
+std::string nested(std::size_t depth, const std::string& leaf = "1") { return std::string(depth, '[') + leaf + std::string(depth, ']'); }
+
+}  // namespace
+
+// Paths, queries and bodies that once ended the process (an invalid UTF-8 byte echoed into a
+// problem document made dump() throw inside the error handler; 100,000 nested arrays overflowed
+// the stack): every one is a 4xx problem document that is itself valid JSON, and the server lives on.
+TEST(Http, HostileRequestsGetProblemDocuments) {
+  TestServer s(opts(false));
+  json deep_study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  deep_study["sweep"]["/grid/dx"] = "__DEEP__";
+  std::string deep_text = deep_study.dump();
+  deep_text.replace(deep_text.find("\"__DEEP__\""), 10, nested(100000));
+  json numeric_description = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  numeric_description["description"] = 5;
+
+  struct Case {
+    std::string name, request;
+    int status;
+    std::string pointer;  // empty: none expected
+  };
+  const std::vector<Case> cases = {
+      {"percent-FF path", raw_get("/%FF"), 400, ""},
+      {"percent-FF job id", raw_get("/v1/jobs/%FF"), 400, ""},
+      {"percent-FF job history", raw_get("/v1/jobs/%FF/history"), 400, ""},
+      {"overlong dots", raw_get("/%c0%ae%c0%ae/x"), 400, ""},
+      {"surrogate", raw_get("/%ed%a0%80"), 400, ""},
+      {"raw FF byte", raw_get("/\xff"), 400, ""},
+      {"raw FF in a job id", raw_get("/v1/jobs/j\xff"), 400, ""},
+      {"NUL in the path", raw_get("/a%00b"), 400, ""},
+      {"escape in the path", raw_get("/v1/jobs/%1b%5b2J"), 400, ""},
+      {"DEL in the path", raw_get("/v1/%7f"), 400, ""},
+      {"percent-FF query", raw_get("/v1/jobs?status=%FF"), 400, ""},
+      {"percent-FF query name", raw_get("/v1/jobs?%FF=1"), 400, ""},
+      {"truncated sequence in a query", raw_get("/v1/studies/s1/report?format=%e2%82"), 400, ""},
+      {"invalid bytes in a POST path", raw_post("/v1/jobs/%FF/cancel", ""), 400, ""},
+      {"invalid UTF-8 in a JSON string", raw_post("/v1/jobs", "{\"scene\": \"bar\xff\xfe\"}"), 400, ""},
+      {"invalid UTF-8 in a JSON key", raw_post("/v1/studies", "{\"\xc0\xae\": 1}"), 400, ""},
+      {"deep sweep value", raw_post("/v1/studies", deep_text), 422, "/sweep/~1grid~1dx/0/0"},
+      {"deep job body", raw_post("/v1/jobs", nested(100000)), 422, "/0/0"},
+      {"deep comparison body", raw_post("/v1/comparisons", "{\"tolerances\": " + nested(100000) + "}"), 422, "/tolerances/0"},
+      {"numeric description", raw_post("/v1/studies", numeric_description.dump()), 422, "/description"},
+  };
+  for (const auto& c : cases) {
+    const RawAnswer a = raw_exchange(s.port(), c.request);
+    ASSERT_NE(a.status, 0) << c.name << ": no answer (the connection was dropped)";
+    EXPECT_EQ(a.status, c.status) << c.name << ": " << a.body.substr(0, 300);
+    EXPECT_EQ(a.content_type, "application/problem+json") << c.name;
+    ASSERT_TRUE(json::accept(a.body)) << c.name << ": the body is not valid UTF-8 JSON: " << a.body.substr(0, 300);
+    const json doc = json::parse(a.body);
+    EXPECT_EQ(doc["status"], c.status) << c.name;
+    if (!c.pointer.empty()) {
+      ASSERT_TRUE(doc.contains("pointer")) << c.name << ": " << a.body.substr(0, 300);
+      EXPECT_EQ(doc["pointer"].get<std::string>().rfind(c.pointer, 0), 0u) << c.name << ": " << doc["pointer"];
+    }
+  }
+  // Where the problem lies is said in words.
+  EXPECT_NE(raw_exchange(s.port(), raw_get("/%FF")).body.find("the request path is not valid UTF-8"), std::string::npos);
+  EXPECT_NE(raw_exchange(s.port(), raw_get("/a%00b")).body.find("control character 0x00"), std::string::npos);
+  EXPECT_NE(raw_exchange(s.port(), raw_get("/v1/jobs?status=%FF")).body.find("'status' is not valid UTF-8"), std::string::npos);
+  // Valid UTF-8 beyond ASCII is routed as before.
+  EXPECT_EQ(raw_exchange(s.port(), raw_get("/v1/jobs/%C3%A9")).status, 404);
+  EXPECT_EQ(raw_exchange(s.port(), raw_get("/v1/jobs?status=%E2%9C%93")).status, 400);  // not a status, but UTF-8
+  EXPECT_TRUE(s.store().jobs({}).empty());
+  EXPECT_TRUE(s.store().studies().empty());
+  auto c = s.client();
+  auto health = c.Get("/v1/health");
+  ASSERT_TRUE(health);
+  EXPECT_EQ(health->status, 200);
+}
+
+TEST(Http, StudyNameAndDescriptionAreBoundedStrings) {
+  TestServer s(opts(false));
+  auto c = s.client();
+  const json table3 = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json"));
+  const std::vector<std::pair<json, std::string>> bad = {
+      {{{"description", 5}}, "/description"},
+      {{{"description", {{"text", "x"}}}}, "/description"},
+      {{{"name", json::array({"a"})}}, "/name"},
+      {{{"name", std::string(kMaxStudyName + 1, 'n')}}, "/name"},
+      {{{"description", std::string(kMaxStudyDescription + 1, 'd')}}, "/description"},
+  };
+  for (const auto& [patch, pointer] : bad) {
+    json study = table3;
+    study.update(patch);
+    auto r = c.Post("/v1/studies", study.dump(), "application/json");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 422) << patch.dump().substr(0, 100);
+    EXPECT_EQ(body_of(r)["pointer"], pointer) << patch.dump().substr(0, 100);
+  }
+  json fine = table3;
+  fine["name"] = std::string(kMaxStudyName, 'n');
+  fine["description"] = std::string(kMaxStudyDescription, 'd');
+  EXPECT_EQ(c.Post("/v1/studies", fine.dump(), "application/json")->status, 202);
+
+  // A row stored before these checks, with a number for its description and name, is listed
+  // with empty strings instead of breaking the listing for everyone.
+  auto prepared = prepare_study(table3);
+  ASSERT_TRUE(prepared.ok());
+  json old = table3;
+  old["name"] = 7;
+  old["description"] = 5;
+  s.store().submit_study(prepared->hash, old, prepared->mode, prepared->points, true);
+  auto list = c.Get("/v1/studies");
+  ASSERT_TRUE(list);
+  ASSERT_EQ(list->status, 200) << list->body;
+  const json studies = body_of(list)["studies"];
+  ASSERT_EQ(studies.size(), 2u);
+  EXPECT_EQ(studies[0]["description"], "");
+  EXPECT_EQ(studies[0]["name"], "");
+  EXPECT_EQ(studies[1]["description"], std::string(kMaxStudyDescription, 'd'));
+  const std::string old_ref = studies[0]["id"];
+  EXPECT_EQ(c.Get(("/v1/studies/" + old_ref).c_str())->status, 200);
+  EXPECT_EQ(c.Get(("/v1/studies/" + old_ref + "/report").c_str())->status, 200);
+}
+
+TEST(ParseJsonText, LimitsTheNestingDepth) {
+  for (std::size_t depth : {1u, 63u, 64u}) {
+    auto ok = ccmpd::parse_json_text(nested(depth));
+    ASSERT_TRUE(ok.ok()) << depth << ": " << ccmpd::format_errors(ok.errors());
+    auto obj = ccmpd::parse_json_text([&] {
+      std::string t;
+      for (std::size_t k = 0; k < depth; ++k) t += "{\"a\": ";
+      return t + "1" + std::string(depth, '}');
+    }());
+    EXPECT_TRUE(obj.ok()) << depth;
+  }
+  for (std::size_t depth : {65u, 100u, 100000u}) {
+    auto refused = ccmpd::parse_json_text(nested(depth));
+    ASSERT_FALSE(refused.ok()) << depth;
+    const auto& e = refused.errors().front();
+    EXPECT_EQ(e.kind, ccmpd::ErrorKind::invalid_spec);
+    EXPECT_NE(e.reason.find("nested deeper than 64"), std::string::npos) << e.reason;
+    // The pointer of the container at depth 64: 63 array indices below the top level.
+    std::string expected;
+    for (int k = 0; k < 63; ++k) expected += "/0";
+    EXPECT_EQ(e.pointer, expected) << depth;
+  }
+  // The pointer follows keys and indices down to where the limit is crossed.
+  auto keyed = ccmpd::parse_json_text("{\"x\": 1, \"k/~\": [0, true, " + nested(70) + "]}");
+  ASSERT_FALSE(keyed.ok());
+  std::string expected = "/k~1~0/2";
+  for (int k = 0; k < 61; ++k) expected += "/0";
+  EXPECT_EQ(keyed.errors().front().pointer, expected);
+  // Brackets inside strings (with escaped quotes and backslashes) are not nesting.
+  const std::string brackets = "\"" + std::string(200, '[') + "\\\"\\\\" + std::string(200, '{') + "\"";
+  auto strings = ccmpd::parse_json_text("[" + brackets + ", {\"" + std::string(100, ']') + "\": " + nested(60) + "}]");
+  ASSERT_TRUE(strings.ok()) << ccmpd::format_errors(strings.errors());
+  EXPECT_EQ((*strings)[0].get<std::string>().size(), 402u);
+  // Depth goes down again: many shallow siblings are fine.
+  std::string siblings = "[";
+  for (int k = 0; k < 1000; ++k) siblings += (k ? "," : "") + nested(50);
+  EXPECT_TRUE(ccmpd::parse_json_text(siblings + "]").ok());
+  // Other errors are reported as before.
+  auto syntax = ccmpd::parse_json_text("{\"a\": [1, }");
+  ASSERT_FALSE(syntax.ok());
+  EXPECT_EQ(syntax.errors().front().reason.rfind("not valid JSON", 0), 0u);
 }
