@@ -66,7 +66,7 @@ int main(int argc, char** argv) {
   out["apply_s_best"] = best_apply;
   out["peak_rss_mb_after_runs"] = peak_rss_mb();
   if (csr) {
-    const auto model = plate2d::Model::from_spec(*spec, plate2d::gamma_auto(spec->horizon, spec->dx, spec->pd_model.alpha));
+    const auto model = plate2d::model_from_spec(*spec, plate2d::gamma_auto(spec->horizon, spec->dx, spec->pd_model.alpha));
     auto field = ExpressionField::compile(spec->displacement.u, spec->displacement.params);
     Eigen::VectorXd u(static_cast<Eigen::Index>(2 * model.nodes()));
     for (std::size_t p = 0; p < model.nodes(); ++p) {

@@ -17,8 +17,9 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
   # The two engine test programs in parallel (2 cores); each prints its own gtest summary.
   # BrokenshireCrackPath (2 min in Release) repeats the code paths of Brokenshire.* on a longer
-  # run; under ASan it would add ~6 min, so it runs in the Release stage only.
-  ./build-asan/tests/ccmpd_tests --gtest_filter='-BrokenshireCrackPath.*' > build-asan/engine-tests.log 2>&1 & engine=$!
+  # run; under ASan it would add ~6 min, so it runs in the Release stage only, as does
+  # BrokenshireCoarseUpdate (two coarse 3D runs, Woodbury against refactorization).
+  ./build-asan/tests/ccmpd_tests --gtest_filter='-BrokenshireCrackPath.*:BrokenshireCoarseUpdate.*' > build-asan/engine-tests.log 2>&1 & engine=$!
   ./build-asan/tests/ccmpd_stability_tests > build-asan/stability-tests.log 2>&1 & stability=$!
   status=0
   wait "$engine" || status=1

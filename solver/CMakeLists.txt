@@ -32,7 +32,7 @@ add_library(ccmpd_linalg STATIC linalg/sparse_solver.cpp linalg/woodbury.cpp lin
 target_include_directories(ccmpd_linalg PRIVATE ${CCMPD_SUITESPARSE_INCLUDE})
 target_link_libraries(ccmpd_linalg PUBLIC ccmpd_mesh Eigen3::Eigen PRIVATE ${CCMPD_UMFPACK_LIB} ${CMAKE_DL_LIBS})
 
-add_library(ccmpd_models STATIC models/state_based.cpp models/state_based_3d.cpp models/pddo.cpp)
+add_library(ccmpd_models STATIC models/state_based.cpp models/state_based_3d.cpp models/pddo.cpp models/bond_based_2d.cpp)
 target_link_libraries(ccmpd_models PUBLIC ccmpd_laws ccmpd_linalg)
 
 add_library(ccmpd_spec STATIC spec/spec.cpp spec/result.cpp spec/resources.cpp)
@@ -49,6 +49,7 @@ target_link_libraries(ccmpd_fracture PUBLIC ccmpd_models ccmpd_spec)
 add_library(ccmpd_scenes STATIC
   scenes/bar1d.cpp
   scenes/plate2d.cpp
+  scenes/plate2d_interfaces.cpp
   scenes/three_point_bending.cpp
   scenes/brokenshire.cpp
   scenes/builtin_scenes.cpp
@@ -57,7 +58,7 @@ add_library(ccmpd_scenes STATIC
 target_link_libraries(ccmpd_scenes PUBLIC ccmpd_fracture ccmpd_models ccmpd_spec)
 
 if(OpenMP_CXX_FOUND)
-  foreach(lib ccmpd_models ccmpd_scenes)
+  foreach(lib ccmpd_linalg ccmpd_models ccmpd_scenes)
     target_link_libraries(${lib} PUBLIC OpenMP::OpenMP_CXX)
   endforeach()
 endif()

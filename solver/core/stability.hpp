@@ -1,5 +1,5 @@
 #pragma once
-// What a result says about its own numerics (issue 9, docs/stability.md): for the reaction checks
+// What a result says about its own numerics (docs/stability.md): for the reaction checks
 // (F = K u, nothing solved) the rounding floor of e_r; for the scenes that solve, the condition
 // estimate, the relative residual and the refinement steps. Pure functions.
 #include <nlohmann/json.hpp>

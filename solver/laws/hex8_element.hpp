@@ -1,6 +1,6 @@
 #pragma once
 // Eight-node trilinear hexahedron (isotropic linear elasticity) on an axis-aligned box cell of
-// edges (hx, hy, hz): pure function -> 24x24 stiffness. Used by the 3D scenes (issue 7), whose
+// edges (hx, hy, hz): pure function -> 24x24 stiffness. Used by the 3D scenes, whose
 // structured meshes are graded outside the uniform core, so the edges differ from cell to cell.
 #include <array>
 #include <cmath>

@@ -1,6 +1,6 @@
 #pragma once
 // Direct sparse LU for the (non-symmetric) coupled CCM-PD operator: UMFPACK, 64-bit interface
-// (umfpack_dl_*), see shared/notes/solvers.md. The symbolic analysis is kept while the sparsity
+// (umfpack_dl_*; METIS or AMD ordering, OpenBLAS underneath: docs/benchmarks.md). The symbolic analysis is kept while the sparsity
 // pattern is unchanged; UMFPACK's own refinement is off (IRSTEP = 0) and replaced by an explicit
 // residual check ||K x - b|| / ||b|| with optional iterative refinement steps.
 #include <Eigen/SparseCore>

@@ -1,7 +1,7 @@
 #pragma once
 // Solves with a sparse matrix that differs from an already factorized one in a few rows, without
 // refactorizing: bond breaking and FEM -> PD switching change only the rows of the nodes near the
-// change (issue 4, "breaking a bond is a low-rank change of K").
+// change: breaking a bond is a low-rank change of K.
 #include <Eigen/Dense>
 
 #include <cstddef>

@@ -1,5 +1,5 @@
 #pragma once
-// Uniform grids: nodes at i*dx along each axis, i = 0 ... floor(L/dx + 1e-9) (shared/contract.md).
+// Uniform grids: nodes at i*dx along each axis, i = 0 ... floor(L/dx + 1e-9) (the spec contract, `grid.dx`).
 #include <array>
 #include <cmath>
 #include <cstddef>

@@ -1,5 +1,5 @@
 #pragma once
-// Structured hexahedral meshes for the 3D scenes (issue 7): the tensor product of three node
+// Structured hexahedral meshes for the 3D scenes: the tensor product of three node
 // coordinate lists. Each axis has a uniform core (spacing dx) and, outside it, spacings that grow
 // geometrically (ratio `growth`, capped at `h_max`) towards the ends, scaled so that the last node
 // lands exactly on the end. The PD zone and its switching stay inside the core, where the mesh

@@ -13,7 +13,7 @@ namespace ccmpd {
 double disk_rect_area(double R, double x0, double x1, double y0, double y1);
 
 /// Partial area A_j^(i) of the square cell (edge dx) of the node at offset (ox, oy) from the centre
-/// of a disk of radius delta (issue 3: family = every node whose cell meets the disk).
+/// of a disk of radius delta (the family is every node whose cell meets the disk).
 inline double cell_partial_area(double delta, double dx, double ox, double oy) {
   return disk_rect_area(delta, ox - 0.5 * dx, ox + 0.5 * dx, oy - 0.5 * dx, oy + 0.5 * dx);
 }

@@ -3,7 +3,7 @@
 // stress on a uniform grid, coupled to Q4 FEM by the rule of solver/coupling.hpp, with bonds that
 // can break. Laws are small pure functions; the assembler loops and scatters.
 //
-// Discretization (shared/contract.md, state-based coupling convention): family of node i = every
+// Discretization (the spec contract's state-based coupling convention): family of node i = every
 // node whose square cell meets the disk of radius delta, partial areas A_j^(i) (partial_area.hpp),
 // A_i = dx^2, thickness h;
 //   m_i     = sum_j omega |xi|^2 A_j^(i)                                   (weighted volume)
@@ -23,7 +23,7 @@
 
 namespace ccmpd::lps {
 
-/// 2D plane-stress bulk modulus kappa' = E / (2 (1 - nu)) (issue 4; Le et al. 2014).
+/// 2D plane-stress bulk modulus kappa' = E / (2 (1 - nu)) (Le et al. 2014).
 inline double bulk_modulus_2d(double E, double nu) { return E / (2.0 * (1.0 - nu)); }
 
 /// Shear modulus mu = E / (2 (1 + nu)).
@@ -55,7 +55,7 @@ inline double energy_density(double kappa, double mu, double m, double theta, do
 /// For nu = 1/3 (kappa' = 2 mu) it equals the bond-based s0 = sqrt(4 pi G0 / (9 E delta)).
 double critical_stretch(double G0, double E, double nu, double delta);
 
-/// 2D plane-stress bond-based critical stretch s0 = sqrt(4 pi G0 / (9 E delta)) (issue 4).
+/// 2D plane-stress bond-based critical stretch s0 = sqrt(4 pi G0 / (9 E delta)).
 double critical_stretch_bond_based(double G0, double E, double delta);
 
 /// The coupled 2D model (Q4 FEM rows, LPS PD rows) on a uniform grid with a bond state.

@@ -345,7 +345,7 @@ double node_energy_density(const Model& m, const std::vector<double>& u, std::si
 
 CsrMatrix assemble(const Model& m) {
   // Two passes over the rows (count, then fill), each row gathered into a per-thread buffer: no
-  // triplets and no per-node storage (shared/notes/solvers.md).
+  // triplets and no per-node storage (the memory of the full 3D model is the limit).
   const std::size_t n = m.nodes();
   std::vector<long long> count(n, 0);
 #pragma omp parallel

@@ -1,7 +1,7 @@
 #pragma once
 // Linearized ordinary state-based peridynamics in 3D (LPS, Silling 2010; Sarego et al. 2016),
 // coupled to Hex8 FEM on a structured (graded) hex mesh by the rule of solver/coupling.hpp, with
-// bonds that can break (issue 7, Ongaro et al. 2021 section 5.2).
+// bonds that can break (Ongaro et al. 2021, section 5.2).
 //
 // Discretization: the meshfree scheme of Silling & Askari 2005 [44] on the uniform core of the
 // mesh, with FULL volumes (the paper's choice): the family of node i is every active core node j
@@ -12,7 +12,7 @@
 //   t_ij    = (3 kappa/m_i) omega theta_i |xi| + (15 mu/m_i) omega (e_ij - theta_i |xi|/3)
 //   f_i     = V_i sum_j (t_ij + t_ji) M_ij V_j   (PD rows only),   F_i = -f_i = (K u)_i
 // with kappa = E/(3(1 - 2 nu)), mu = E/(2(1 + nu)), omega = 1 unless given. t_ji uses theta_j over
-// j's own family (FEM and PD nodes alike, shared/contract.md's state-based coupling convention), so
+// j's own family (FEM and PD nodes alike, the spec contract's state-based coupling convention), so
 // a PD row reaches nodes up to 2 delta away. Broken bonds and bonds cut by a notch leave every sum.
 #include <array>
 #include <cstdint>

@@ -1,5 +1,5 @@
 #pragma once
-// What a run returns. `to_json` gives the document `ccmpd run` prints (keys per shared/contract.md).
+// What a run returns. `to_json` gives the document `ccmpd run` prints (the keys of the spec contract).
 #include <nlohmann/json.hpp>
 
 #include <optional>
@@ -22,7 +22,7 @@ struct InterfaceReport {
   nlohmann::json extra = nlohmann::json::object();  // scene-specific additions
 };
 
-/// Node fields at one load step, kept for the HDF5 run file (issue 4); not printed.
+/// Node fields at one load step, kept for the HDF5 run file; not printed.
 struct FieldSnapshot {
   int step = 0;
   double load = 0.0;

@@ -1,6 +1,6 @@
 #pragma once
 // The spec: a JSON document checked at the boundary (schema, then semantics) and turned into typed
-// values. Keys and meanings follow shared/contract.md; `doc` keeps the resolved document (defaults
+// values. Keys and meanings follow the spec contract (schemas/spec.schema.json); `doc` keeps the resolved document (defaults
 // filled in), which is what results store and hash.
 #include <nlohmann/json.hpp>
 

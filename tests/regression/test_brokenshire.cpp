@@ -218,3 +218,41 @@ TEST(BrokenshireCrackPath, CrackLeavesTheNotchTipCellAlongTheNotchPlane) {
       std::printf("  step %d: %g breaks, %g broken, crack front %.4f m, PD nodes %g, e_r %.3e\n", h["step"].get<int>(), h["breaks"].get<double>(),
                   h["broken_bonds"].get<double>(), h["crack_front"].get<double>(), h["pd_nodes"].get<double>(), h["e_r"]["scheme1"].get<double>());
 }
+
+// Woodbury row updates of the last LU on the coarse model (the 3D rows of lps3d::assemble_row)
+// against a fresh factorization for every change: the same bond state and typing at every step,
+// the reactions equal to 1e-10. A 3D break event changes about a thousand rows (two families of
+// 123 nodes, 3 dofs each, plus the switched nodes), so the update rank is raised to 4000 (W: 15k
+// free dofs x 4000 doubles per typing); at the 2D default of 600 every event refactorizes.
+// Release stage only (two 3D runs of about a minute each); the wall times are printed
+// (docs/benchmarks.md).
+TEST(BrokenshireCoarseUpdate, WoodburyMatchesRefactorization) {
+  auto with = [](const char* mode) {
+    auto doc = load_json("jobs/brokenshire/coarse.json");
+    doc["fracture"]["update"] = mode;
+    doc["fracture"]["update_rank"] = 4000;
+    doc["fracture"]["update_new_rows"] = 4000;
+    return run_or_fail(parse_or_fail(doc));
+  };
+  const Result w = with("woodbury"), f = with("refactorize");
+  ASSERT_EQ(w.history.size(), f.history.size());
+  double worst = 0.0;
+  for (std::size_t k = 0; k < w.history.size(); ++k) {
+    const auto &a = w.history[k], &b = f.history[k];
+    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << "step " << k + 1;
+    ASSERT_EQ(a["pd_nodes_scheme2"], b["pd_nodes_scheme2"]) << "step " << k + 1;
+    for (const char* key : {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}) {
+      const double x = a[key].get<double>(), y = b[key].get<double>();
+      EXPECT_NEAR(x, y, 1e-10 * std::fabs(y)) << key << " at step " << k + 1;
+      if (y != 0.0) worst = std::max(worst, std::fabs(x - y) / std::fabs(y));
+    }
+  }
+  const auto &sw = w.extra["solver"], &sf = f.extra["solver"];
+  EXPECT_GT(sw["woodbury_solves"].get<int>(), 0);
+  EXPECT_LT(sw["factorizations"].get<int>(), sf["factorizations"].get<int>());
+  std::printf("brokenshire coarse: woodbury %.1f s (%s factorizations, %s Woodbury solves), refactorize %.1f s (%s factorizations); "
+              "ratio %.2f; worst relative support-reaction difference %.2e\n",
+              w.timings.total_s, sw["factorizations"].dump().c_str(), sw["woodbury_solves"].dump().c_str(), f.timings.total_s,
+              sf["factorizations"].dump().c_str(), w.timings.total_s / f.timings.total_s, worst);
+}

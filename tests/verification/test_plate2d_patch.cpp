@@ -98,7 +98,7 @@ TEST(Plate2dOperator, MatrixFreeVisitorAndCsrAgree) {
     doc["grid"]["size"] = {8, 9};
     doc["pd_region"] = {{"min", {2.5, 2.25}}, {"max", {5.5, 6.5}}};
     const Spec spec = parse_or_fail(doc);
-    const auto model = plate2d::Model::from_spec(spec, 0.97);
+    const auto model = plate2d::model_from_spec(spec, 0.97);
     auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
     std::vector<double> u(2 * model.nodes());
     for (std::size_t p = 0; p < model.nodes(); ++p) {
