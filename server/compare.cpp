@@ -6,6 +6,7 @@
 #include <set>
 #include <sstream>
 
+#include "core/json_pointer.hpp"
 #include "report.hpp"
 #include "sweep.hpp"
 

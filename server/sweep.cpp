@@ -3,20 +3,11 @@
 #include <set>
 #include <utility>
 
+#include "core/json_pointer.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
 
 namespace ccmpd::server {
-
-std::string escape_pointer_token(const std::string& token) {
-  std::string out;
-  for (char ch : token) {
-    if (ch == '~') out += "~0";
-    else if (ch == '/') out += "~1";
-    else out += ch;
-  }
-  return out;
-}
 
 std::string study_text(const json& study, const char* key, const std::string& fallback) {
   if (!study.is_object()) return fallback;

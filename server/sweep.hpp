@@ -14,9 +14,6 @@
 
 namespace ccmpd::server {
 
-/// RFC 6901 escaping of one reference token ("~" -> "~0", "/" -> "~1").
-std::string escape_pointer_token(const std::string& token);
-
 /// Longest accepted study name and description, in bytes.
 inline constexpr std::size_t kMaxStudyName = 256;
 inline constexpr std::size_t kMaxStudyDescription = 4096;

@@ -10,9 +10,11 @@
 #include <cstdint>
 #include <cstdio>
 #include <memory>
+#include <string_view>
 
 #include "ccmpd_generated.hpp"
 #include "core/expression.hpp"
+#include "core/json_pointer.hpp"
 #include "spec/scene_registry.hpp"
 
 namespace ccmpd {
@@ -36,13 +38,7 @@ std::string to_pointer(const std::vector<std::string>& context) {
     std::string token = part;
     if (token.size() >= 2 && token.front() == '[' && token.back() == ']') token = token.substr(1, token.size() - 2);
     if (token.size() >= 2 && token.front() == '"' && token.back() == '"') token = token.substr(1, token.size() - 2);
-    std::string escaped;
-    for (char ch : token) {
-      if (ch == '~') escaped += "~0";
-      else if (ch == '/') escaped += "~1";
-      else escaped += ch;
-    }
-    ptr += "/" + escaped;
+    ptr += "/" + escape_pointer_token(token);
   }
   return ptr;
 }
@@ -70,13 +66,7 @@ std::string refine_pointer(const std::string& pointer, const std::string& descri
   auto start = pos + marker.size();
   auto end = description.rfind('\'');
   if (end == std::string::npos || end < start) return pointer;
-  std::string escaped;  // RFC 6901: '~' -> "~0", '/' -> "~1"
-  for (char ch : description.substr(start, end - start)) {
-    if (ch == '~') escaped += "~0";
-    else if (ch == '/') escaped += "~1";
-    else escaped += ch;
-  }
-  return pointer + "/" + escaped;
+  return pointer + "/" + escape_pointer_token(std::string_view(description).substr(start, end - start));
 }
 
 }  // namespace
@@ -300,14 +290,7 @@ class LocatingSax final : public nlohmann::json_sax<json> {
       if (f.object && !f.has_key) break;
       // The innermost array has not counted the element that failed yet.
       const long long index = k + 1 == frames_.size() ? f.index + 1 : f.index;
-      std::string token = f.object ? f.key : std::to_string(index);
-      std::string escaped;
-      for (char ch : token) {
-        if (ch == '~') escaped += "~0";
-        else if (ch == '/') escaped += "~1";
-        else escaped += ch;
-      }
-      p += "/" + escaped;
+      p += "/" + (f.object ? escape_pointer_token(f.key) : std::to_string(index));
     }
     return p;
   }

@@ -2,6 +2,7 @@
 // studies in jobs/studies/ expanding to the cases of jobs/bar1d/.
 #include <gtest/gtest.h>
 
+#include "core/json_pointer.hpp"
 #include "service/test_support.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
@@ -28,8 +29,8 @@ bool names(const std::vector<ccmpd::Error>& errors, const std::string& pointer) 
 }  // namespace
 
 TEST(Sweep, EscapesPointerTokens) {
-  EXPECT_EQ(escape_pointer_token("/grid/dx"), "~1grid~1dx");
-  EXPECT_EQ(escape_pointer_token("a~b"), "a~0b");
+  EXPECT_EQ(ccmpd::escape_pointer_token("/grid/dx"), "~1grid~1dx");
+  EXPECT_EQ(ccmpd::escape_pointer_token("a~b"), "a~0b");
 }
 
 TEST(Sweep, ProductVariesTheLastKeyFastest) {
