@@ -1,29 +1,18 @@
 #include "output.hpp"
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <cstdio>
 #include <filesystem>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "io/hdf5_output.hpp"
 
 namespace ccmpd::cli {
 
 bool RealDisk::write_file(const std::string& path, const std::string& text, std::string& err) {
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) { err = "cannot create " + tmp; return false; }
-  std::size_t done = 0;
-  while (done < text.size()) {
-    const ssize_t w = ::write(fd, text.data() + done, text.size() - done);
-    if (w <= 0) { ::close(fd); ::unlink(tmp.c_str()); err = "cannot write " + tmp; return false; }
-    done += static_cast<std::size_t>(w);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) { ::unlink(tmp.c_str()); err = "cannot flush " + tmp; return false; }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) { ::unlink(tmp.c_str()); err = "cannot rename to " + path; return false; }
-  return true;
+  auto written = write_file_atomic(path, text);
+  if (!written) err = written.errors().front().reason;
+  return written.ok();
 }
 
 bool RealDisk::make_dirs(const std::string& path, std::string& err) {

@@ -12,7 +12,7 @@ namespace ccmpd::cli {
 class Disk {
  public:
   virtual ~Disk() = default;
-  /// Writes `text` to `path` atomically (temporary file, fsync, rename).
+  /// Writes `text` to `path` atomically (write_file_atomic: temporary file, fsync, rename, fsync of the directory).
   virtual bool write_file(const std::string& path, const std::string& text, std::string& err) = 0;
   virtual bool make_dirs(const std::string& path, std::string& err) = 0;
 };

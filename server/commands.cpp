@@ -7,12 +7,12 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <sstream>
 #include <thread>
 
 #include "clock.hpp"
+#include "core/atomic_file.hpp"
 #include "h5_result.hpp"
 #include "http.hpp"
 #include "launcher.hpp"
@@ -208,9 +208,8 @@ class Commands final : public ServiceCommands {
     if (slurm) slurm->start();
     else inst.pool->start();
     if (!port_file_.empty()) {
-      const std::string tmp = port_file_ + ".tmp";
-      { std::ofstream(tmp) << port << "\n"; }
-      std::rename(tmp.c_str(), port_file_.c_str());
+      if (auto written = write_file_atomic(port_file_, std::to_string(port) + "\n"); !written)
+        std::fprintf(stderr, "ccmpd: serve: %s\n", written.errors().front().reason.c_str());
     }
     std::fprintf(stderr, "ccmpd: serving http://%s:%d/v1 (data %s, %d worker(s), code %s)\n", bind_.c_str(), port,
                  inst.dir->path().c_str(), serve_common_.workers, code_version());

@@ -1,14 +1,14 @@
 #include "h5_result.hpp"
 
-#include <fcntl.h>
 #include <hdf5.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <limits>
 #include <map>
+
+#include "core/atomic_file.hpp"
 
 namespace ccmpd::server {
 
@@ -144,14 +144,6 @@ void write_history(hid_t file, const json& history) {
   }
 }
 
-bool fsync_path(const std::string& path, bool directory) {
-  const int fd = ::open(path.c_str(), directory ? (O_RDONLY | O_DIRECTORY) : O_RDONLY);
-  if (fd < 0) return false;
-  const bool ok = ::fsync(fd) == 0;
-  ::close(fd);
-  return ok;
-}
-
 }  // namespace
 
 Outcome<std::string> Hdf5ResultWriter::write(const ResultFile& f) {
@@ -198,15 +190,7 @@ Outcome<std::string> Hdf5ResultWriter::write(const ResultFile& f) {
     std::remove(tmp.c_str());
     return Error{"", e.what(), ErrorKind::io};
   }
-  if (!fsync_path(tmp, false)) {
-    std::remove(tmp.c_str());
-    return Error{"", "cannot fsync " + tmp, ErrorKind::io};
-  }
-  if (std::rename(tmp.c_str(), base.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    return Error{"", "cannot rename " + tmp, ErrorKind::io};
-  }
-  fsync_path(dir_, true);
+  if (auto committed = commit_file(tmp, base); !committed) return committed.errors();
   return base;
 }
 

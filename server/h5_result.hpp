@@ -1,6 +1,7 @@
 #pragma once
-// One HDF5 file per job result. Written to a temporary name, flushed, fsynced and renamed; only then
-// does the worker mark the job succeeded (so a succeeded job always has its complete file).
+// One HDF5 file per job result. Written to a temporary name, flushed, fsynced and renamed, the
+// directory fsynced (commit_file); only then does the worker mark the job succeeded (so a succeeded
+// job always has its complete file).
 //
 // Layout (format "ccmpd-result/1"):
 //   /               attributes format, job_id, attempt, scene, spec_sha256, code_version

@@ -10,13 +10,13 @@
 #include <cstdlib>
 #include <ctime>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <set>
 #include <sstream>
 #include <thread>
 
 #include "baseline.hpp"
+#include "core/atomic_file.hpp"
 #include "compare.hpp"
 #include "h5_result.hpp"
 #include "launcher.hpp"
@@ -57,17 +57,12 @@ Outcome<json> read_json_file(const std::string& path) {
   return doc;
 }
 
+/// Creates the parent directories, then write_file_atomic.
 bool write_file(const std::string& path, const std::string& text) {
   std::error_code ec;
   const fs::path p(path);
   if (p.has_parent_path()) fs::create_directories(p.parent_path(), ec);
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    if (!out) return false;
-  }
-  return std::rename(tmp.c_str(), path.c_str()) == 0;
+  return write_file_atomic(path, text).ok();
 }
 
 /// A side given on the command line: a snapshot file when such a file exists, else a name/ref.

@@ -1,16 +1,16 @@
 #include "slurm_executor.hpp"
 
 #include <CLI/CLI.hpp>
-#include <fcntl.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
+#include <utility>
 
+#include "core/atomic_file.hpp"
 #include "h5_result.hpp"
 #include "report.hpp"
 #include "spec/spec.hpp"
@@ -23,25 +23,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-
-/// Writes text to path via path.tmp + fsync + rename (a reader sees all of it or nothing).
-bool write_atomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return false;
-  std::size_t off = 0;
-  while (off < text.size()) {
-    const ssize_t n = ::write(fd, text.data() + off, text.size() - off);
-    if (n <= 0) {
-      ::close(fd);
-      return false;
-    }
-    off += static_cast<std::size_t>(n);
-  }
-  const bool synced = ::fsync(fd) == 0;
-  ::close(fd);
-  return synced && std::rename(tmp.c_str(), path.c_str()) == 0;
-}
 
 std::string find_in_path(const std::string& name) {
   if (name.find('/') != std::string::npos) return name;
@@ -100,16 +81,13 @@ bool move_file(const std::string& from, const std::string& to) {
   std::error_code ec;
   fs::rename(from, to, ec);
   if (!ec) return true;
-  const std::string tmp = to + ".tmp";
+  const std::string tmp = temporary_name(to);
   fs::copy_file(from, tmp, fs::copy_options::overwrite_existing, ec);
-  if (ec) return false;
-  const int fd = ::open(tmp.c_str(), O_RDONLY | O_CLOEXEC);
-  const bool synced = fd >= 0 && ::fsync(fd) == 0;
-  if (fd >= 0) ::close(fd);
-  if (!synced || std::rename(tmp.c_str(), to.c_str()) != 0) {
+  if (ec) {
     fs::remove(tmp, ec);
     return false;
   }
+  if (!commit_file(tmp, to)) return false;
   fs::remove(from, ec);
   return true;
 }
@@ -274,7 +252,7 @@ int SlurmExecutor::dispatch_once(Store& store) {
     t.index = static_cast<int>(i);
     const std::string td = chunk.dir + "/" + task_dir(t.index);
     fs::create_directories(td, ec);
-    if (!write_atomic(td + "/spec.json", claims[i].spec.dump(2) + "\n")) problem = "cannot write " + td + "/spec.json";
+    if (auto w = write_file_atomic(td + "/spec.json", claims[i].spec.dump(2) + "\n"); !w) problem = w.errors().front().reason;
     tasks.push_back({{"index", t.index}, {"job_id", claims[i].job_id}, {"attempt", claims[i].attempt},
                      {"spec_sha256", claims[i].spec_hash}, {"dir", task_dir(t.index)}});
     chunk.tasks.push_back(std::move(t));
@@ -288,8 +266,10 @@ int SlurmExecutor::dispatch_once(Store& store) {
   sh << "#!/bin/sh\n# ccmpd chunk " << chunk.name << ": task $SLURM_ARRAY_TASK_ID of manifest.json\n"
      << "export OMP_NUM_THREADS=" << std::max(1, config_.threads_per_job) << "\n"
      << "exec '" << config_.engine << "' slurm-task '" << manifest_path << "'\n";
-  if (problem.empty() && !write_atomic(manifest_path, manifest.dump(2) + "\n")) problem = "cannot write " + manifest_path;
-  if (problem.empty() && !write_atomic(script, sh.str())) problem = "cannot write " + script;
+  for (const auto& [path, text] : {std::pair{manifest_path, manifest.dump(2) + "\n"}, std::pair{script, sh.str()}}) {
+    if (!problem.empty()) break;
+    if (auto w = write_file_atomic(path, text); !w) problem = w.errors().front().reason;
+  }
   std::vector<std::string> args = {"--job-name=ccmpd-" + chunk.name, "--output=" + chunk.dir + "/slurm-%A_%a.out",
                                    "--chdir=" + chunk.dir, "--cpus-per-task=" + std::to_string(std::max(1, config_.threads_per_job))};
   if (config_.time_limit_s > 0)
@@ -306,7 +286,7 @@ int SlurmExecutor::dispatch_once(Store& store) {
     return 0;
   }
   chunk.job_id = *id;
-  write_atomic(chunk.dir + "/slurm_job_id", chunk.job_id + "\n");
+  write_file_atomic(chunk.dir + "/slurm_job_id", chunk.job_id + "\n");
   std::fprintf(stderr, "ccmpd: slurm: chunk %s: %zu job(s) as array %s (--array=%s)\n", chunk.name.c_str(), claims.size(),
                chunk.job_id.c_str(), array_spec(static_cast<int>(claims.size()), config_.max_parallel).c_str());
   std::lock_guard lock(chunks_mutex_);
@@ -422,7 +402,7 @@ int SlurmExecutor::follow_once(Store& store) {
 
 void SlurmExecutor::finish_chunk(Chunk& chunk) {
   std::error_code ec;
-  write_atomic(chunk.dir + "/ingested", "done\n");
+  write_file_atomic(chunk.dir + "/ingested", "done\n");
   fs::remove_all(chunk.dir, ec);
 }
 
@@ -531,8 +511,8 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
   }
   std::error_code ec;
   fs::remove_all(dir + "/out", ec);
-  if (!write_atomic(dir + "/done.json", done.dump() + "\n")) {
-    std::fprintf(stderr, "ccmpd: slurm-task: cannot write %s/done.json\n", dir.c_str());
+  if (auto w = write_file_atomic(dir + "/done.json", done.dump() + "\n"); !w) {
+    std::fprintf(stderr, "ccmpd: slurm-task: %s\n", w.errors().front().reason.c_str());
     return 1;
   }
   return done.value("ok", false) ? 0 : 1;

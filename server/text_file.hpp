@@ -1,5 +1,6 @@
 #pragma once
-// Whole-file reads of the service's small files (task specs, results, tokens, suites).
+// Whole-file reads of the service's small files (task specs, results, tokens, suites). Writes go
+// through write_file_atomic (core/atomic_file.hpp).
 #include <fstream>
 #include <optional>
 #include <sstream>

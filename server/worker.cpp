@@ -6,9 +6,9 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "spec/spec.hpp"
 #include "text_file.hpp"
 
@@ -188,13 +188,9 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   fs::remove_all(dir, ec);
   fs::create_directories(dir, ec);
   const std::string spec_path = dir + "/spec.json";
-  {
-    std::ofstream out(spec_path);
-    out << claim.spec.dump(2) << "\n";
-    if (!out) {
-      store_.fail(claim, "cannot write " + spec_path, {});
-      return ExecOutcome::failed;
-    }
+  if (auto written = write_file_atomic(spec_path, claim.spec.dump(2) + "\n"); !written) {
+    store_.fail(claim, written.errors().front().reason, {});
+    return ExecOutcome::failed;
   }
   LaunchSpec launch;
   launch.argv = {config_.engine, "run", spec_path, "--out", dir + "/out"};

@@ -9,14 +9,14 @@
 #   linalg    UMFPACK LU, Woodbury row updates, constraints, block rows
 #   laws      bond and element laws, the coupling rule (header-only, pure functions)
 #   mesh      uniform grids, graded hex meshes, partial areas
-#   core      errors, progress, timing, expressions, numerics blocks
+#   core      errors, progress, timing, expressions, numerics blocks, JSON Pointer tokens, atomic file writes
 # Explicit source lists.
 
 find_library(CCMPD_UMFPACK_LIB umfpack REQUIRED)
 find_path(CCMPD_SUITESPARSE_INCLUDE umfpack.h PATH_SUFFIXES suitesparse REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
 
-add_library(ccmpd_core STATIC core/error.cpp core/expression.cpp core/stability.cpp)
+add_library(ccmpd_core STATIC core/error.cpp core/expression.cpp core/stability.cpp core/atomic_file.cpp)
 target_include_directories(ccmpd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccmpd_core PUBLIC nlohmann_json::nlohmann_json PRIVATE muparser::muparser)
 

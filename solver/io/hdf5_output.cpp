@@ -4,9 +4,10 @@
 #include <unistd.h>
 
 #include <cstdio>
-#include <fstream>
 #include <map>
 #include <sstream>
+
+#include "core/atomic_file.hpp"
 
 namespace ccmpd {
 
@@ -136,7 +137,7 @@ Outcome<std::vector<double>> read_hdf5_doubles(const std::string& file, const st
 }
 
 Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const Spec& spec) {
-  const std::string final_h5 = dir + "/run.h5", tmp_h5 = final_h5 + ".tmp." + std::to_string(::getpid());
+  const std::string final_h5 = dir + "/run.h5", tmp_h5 = temporary_name(final_h5);
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   {
     Id file{H5Fcreate(tmp_h5.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose};
@@ -180,15 +181,8 @@ Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const
       return Error{"", "writing " + tmp_h5 + " failed", ErrorKind::io};
     }
   }
-  if (std::rename(tmp_h5.c_str(), final_h5.c_str()) != 0) return Error{"", "cannot rename to " + final_h5, ErrorKind::io};
-  const std::string xdmf = dir + "/run.xdmf", tmp_x = xdmf + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp_x);
-    out << run_xdmf(result, "run.h5");
-    if (!out.good()) return Error{"", "cannot write " + tmp_x, ErrorKind::io};
-  }
-  if (std::rename(tmp_x.c_str(), xdmf.c_str()) != 0) return Error{"", "cannot rename to " + xdmf, ErrorKind::io};
-  return true;
+  if (auto committed = commit_file(tmp_h5, final_h5); !committed) return committed.errors();
+  return write_file_atomic(dir + "/run.xdmf", run_xdmf(result, "run.h5"));
 }
 
 }  // namespace ccmpd

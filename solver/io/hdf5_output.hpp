@@ -18,7 +18,7 @@
 
 namespace ccmpd {
 
-/// Writes dir/run.h5 and dir/run.xdmf (each through a temporary file and a rename).
+/// Writes dir/run.h5 and dir/run.xdmf (each written to a temporary name, fsynced and renamed: write_file_atomic, commit_file).
 Outcome<bool> write_run_hdf5(const std::string& dir, const Result& result, const Spec& spec);
 
 /// Reads a double dataset back (e.g. "/history/e_r_scheme1"), flattened row-major, with its shape.
