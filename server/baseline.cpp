@@ -238,9 +238,9 @@ Outcome<json> snapshot_of(Store& store, const std::vector<std::int64_t>& ids, bo
     const auto points = store.study_points(id);
     if (require_final)
       for (const auto& p : points)
-        if (!is_final_status(p.job.status)) {
+        if (!is_final(p.job.status)) {
           errors.push_back(Error{"/study", "study " + study_ref(id) + " is not finished (point " + std::to_string(p.point) +
-                                               " is " + p.job.status + ")",
+                                               " is " + to_string(p.job.status) + ")",
                                  ErrorKind::resource});
           break;
         }

@@ -256,10 +256,13 @@ class Commands final : public ServiceCommands {
       int done = 0, failed = 0, running = 0, cancelled = 0;
       double partial = 0.0;
       for (const auto& p : points) {
-        if (p.job.status == "succeeded") ++done;
-        else if (p.job.status == "failed") ++failed;
-        else if (p.job.status == "cancelled") ++cancelled;
-        else if (p.job.status == "running") { ++running; partial += p.job.progress; }
+        switch (p.job.status) {
+          case JobStatus::succeeded: ++done; break;
+          case JobStatus::failed: ++failed; break;
+          case JobStatus::cancelled: ++cancelled; break;
+          case JobStatus::running: ++running; partial += p.job.progress; break;
+          case JobStatus::queued: break;
+        }
       }
       const int total = static_cast<int>(points.size());
       const int finished = done + failed + cancelled;
@@ -295,8 +298,7 @@ class Commands final : public ServiceCommands {
       std::fprintf(stderr, "ccmpd: at m = %s the fitted order of sum_F in delta is %s (theory %d)\n",
                    fit["m"].dump().c_str(), fit["slope"].dump().c_str(), fit["theory"].get<int>());
     }
-    const auto counts = report["counts"];
-    const int ok = counts.contains("succeeded") ? counts["succeeded"].get<int>() : 0;
+    const int ok = report["counts"].value(to_string(JobStatus::succeeded), 0);
     return ok == static_cast<int>(report["points"].size()) ? exit_ok : exit_failed;
   }
 

@@ -156,7 +156,7 @@ json study_snapshot(const StudyRow& study, const std::vector<StudyPointRow>& poi
     v["point"] = p.point;
     v["values"] = p.values;
     v["job"] = job_ref(p.job.id);
-    v["status"] = p.job.status;
+    v["status"] = to_string(p.job.status);
     v["scene"] = p.job.scene;
     v["spec_sha256"] = p.job.spec_hash;
     if (!p.job.error.empty()) v["error"] = p.job.error;
@@ -203,7 +203,7 @@ std::vector<Error> snapshot_complete(const json& snapshot) {
     if (pts.empty()) errors.push_back(invalid("/studies/" + std::to_string(i), "the study has no points"));
     for (std::size_t k = 0; k < pts.size(); ++k) {
       const std::string status = pts[k].value("status", "");
-      if (status != "succeeded")
+      if (parse_job_status(status) != JobStatus::succeeded)
         errors.push_back(Error{"/studies/" + std::to_string(i) + "/points/" + std::to_string(k),
                                "study " + studies[i].value("study", std::string("?")) + " point " + std::to_string(k) +
                                    " is " + status + " (a baseline needs every point succeeded)",
@@ -280,7 +280,7 @@ json compare_snapshots(const json& baseline, const json& candidate, const Tolera
         po["spec_changed"] = cp.value("spec_sha256", "") != bp.value("spec_sha256", "");
         po["baseline_code_version"] = bp.value("code_version", "");
         po["candidate_code_version"] = cp.value("code_version", "");
-        if (po["status"] != "succeeded") {
+        if (parse_job_status(po["status"].get<std::string>()) != JobStatus::succeeded) {
           regress({{"metric", "status"}, {"baseline", bp.value("status", "")}, {"candidate", po["status"]},
                    {"reason", "the candidate point is " + po["status"].get<std::string>() +
                                   (cp.contains("error") ? ": " + cp["error"].get<std::string>() : std::string())}});

@@ -247,7 +247,7 @@ struct HttpService::Impl {
   json job_view(const JobRow& j, bool with_result) {
     json v;
     v["id"] = job_ref(j.id);
-    v["status"] = j.status;
+    v["status"] = to_string(j.status);
     v["progress"] = j.progress;
     v["stage"] = j.stage;
     v["scene"] = j.scene;
@@ -258,7 +258,7 @@ struct HttpService::Impl {
     if (j.finished_at > 0) v["finished_at"] = j.finished_at;
     if (!j.error.empty()) v["error"] = j.error;
     v["links"] = {{"self", "/v1/jobs/" + job_ref(j.id)}, {"history", "/v1/jobs/" + job_ref(j.id) + "/history"}};
-    if (j.status == "succeeded") {
+    if (j.status == JobStatus::succeeded) {
       v["links"]["result_h5"] = "/v1/jobs/" + job_ref(j.id) + "/result.h5";
       if (auto r = store.result(j.id)) {
         if (with_result) v["result"] = r->result;
@@ -291,8 +291,8 @@ struct HttpService::Impl {
     if (outcome == CancelResult::not_found) return send_problem(res, req, 404, "Not Found", "no job " + ref);
     auto job = store.job(id);
     if (outcome == CancelResult::already_final)
-      return send_problem(res, req, 409, "Conflict", "job " + job_ref(id) + " is already " + job->status);
-    send_json(res, 200, {{"id", job_ref(id)}, {"status", job->status}});
+      return send_problem(res, req, 409, "Conflict", "job " + job_ref(id) + " is already " + to_string(job->status));
+    send_json(res, 200, {{"id", job_ref(id)}, {"status", to_string(job->status)}});
   }
 
   void cancel_study(const httplib::Request& req, httplib::Response& res, const std::string& ref) {
@@ -339,12 +339,9 @@ struct HttpService::Impl {
     server.Get("/v1/jobs", [this](const Request& req, Response& res) {
       JobFilter f;
       if (req.has_param("status")) {
-        const auto s = req.get_param_value("status");
-        bool known = false;
-        for (const char* k : kStatuses) known = known || s == k;
-        if (!known)
+        f.status = parse_job_status(req.get_param_value("status"));
+        if (!f.status)
           return send_problem(res, req, 400, "Bad Query", "status must be one of queued, running, succeeded, failed, cancelled");
-        f.status = s;
       }
       if (req.has_param("study")) {
         const auto id = parse_ref(req.get_param_value("study"), 's');
@@ -376,7 +373,7 @@ struct HttpService::Impl {
 
     server.Get(R"(/v1/jobs/([^/]+)/history)", [this](const Request& req, Response& res) {
       if (auto job = find_job(req, res)) {
-        send_json(res, 200, {{"id", job_ref(job->id)}, {"status", job->status}, {"history", store.history(job->id)},
+        send_json(res, 200, {{"id", job_ref(job->id)}, {"status", to_string(job->status)}, {"history", store.history(job->id)},
                              {"attempts", store.attempts(job->id)}});
       }
     });
@@ -386,7 +383,7 @@ struct HttpService::Impl {
       if (!job) return;
       auto result = store.result(job->id);
       if (!result)
-        return send_problem(res, req, 404, "Not Found", "job " + job_ref(job->id) + " has no result (status " + job->status + ")");
+        return send_problem(res, req, 404, "Not Found", "job " + job_ref(job->id) + " has no result (status " + to_string(job->status) + ")");
       auto bytes = read_file(result->h5_path);
       if (!bytes) return send_problem(res, req, 500, "Result File Missing", "cannot read " + result->h5_path);
       res.status = 200;
@@ -415,11 +412,10 @@ struct HttpService::Impl {
       if (!study) return;
       const auto points = store.study_points(study->id);
       json list = json::array();
-      std::map<std::string, int> counts;
-      for (const char* s : kStatuses) counts[s] = 0;
+      StatusCounts counts = zero_counts();
       for (const auto& p : points) {
-        ++counts[p.job.status];
-        json v = {{"point", p.point}, {"values", p.values}, {"job", job_ref(p.job.id)}, {"status", p.job.status},
+        ++counts[to_string(p.job.status)];
+        json v = {{"point", p.point}, {"values", p.values}, {"job", job_ref(p.job.id)}, {"status", to_string(p.job.status)},
                   {"progress", p.job.progress}};
         if (p.result) {
           v["e_r"] = p.result->summary.contains("e_r") ? p.result->summary["e_r"] : json();
@@ -430,7 +426,7 @@ struct HttpService::Impl {
         if (!p.job.error.empty()) v["error"] = p.job.error;
         list.push_back(v);
       }
-      const bool done = counts["queued"] == 0 && counts["running"] == 0;
+      const bool done = all_final(counts);
       send_json(res, 200, {{"id", study_ref(study->id)}, {"name", study_text(study->doc, "name")}, {"mode", study->mode},
                            {"counts", counts}, {"done", done}, {"points", list},
                            {"links", {{"report", "/v1/studies/" + study_ref(study->id) + "/report"}}}});

@@ -126,8 +126,9 @@ class HttpBackend final : public Backend {
         const json counts = (*st).value("counts", json::object());
         for (const auto& [k, v] : counts.items()) {
           total += v.get<int>();
-          if (k == "succeeded") done += v.get<int>();
-          if (k == "failed" || k == "cancelled") failed += v.get<int>();
+          const auto status = parse_job_status(k);
+          if (status == JobStatus::succeeded) done += v.get<int>();
+          if (status == JobStatus::failed || status == JobStatus::cancelled) failed += v.get<int>();
         }
       }
       const std::string line = std::to_string(done) + "/" + std::to_string(total) + " succeeded, " + std::to_string(failed) + " failed";
@@ -263,12 +264,11 @@ class LocalBackend final : public Backend {
       int done = 0, total = 0, failed = 0;
       bool all = true;
       for (const auto id : nums) {
-        for (const auto& [k, v] : store_->study_counts(id)) {
-          total += v;
-          if (k == "succeeded") done += v;
-          if (k == "failed" || k == "cancelled") failed += v;
-          if (k == "queued" || k == "running") all = all && v == 0;
-        }
+        const StatusCounts counts = store_->study_counts(id);
+        for (const auto& [k, v] : counts) total += v;
+        done += count_of(counts, JobStatus::succeeded);
+        failed += count_of(counts, JobStatus::failed) + count_of(counts, JobStatus::cancelled);
+        all = all && all_final(counts);
       }
       const std::string line = std::to_string(done) + "/" + std::to_string(total) + " succeeded, " + std::to_string(failed) + " failed";
       if (!quiet && line != last) std::fprintf(stderr, "ccmpd: nightly: %s\n", line.c_str());

@@ -89,10 +89,10 @@ json study_report(const StudyRow& study, const std::vector<StudyPointRow>& point
     json row;
     row["point"] = p.point;
     row["job"] = job_ref(p.job.id);
-    row["status"] = p.job.status;
+    row["status"] = to_string(p.job.status);
     row["values"] = p.values;
-    ++counts[p.job.status];
-    if (p.job.status == "failed") row["error"] = p.job.error;
+    ++counts[to_string(p.job.status)];
+    if (p.job.status == JobStatus::failed) row["error"] = p.job.error;
     if (p.result) {
       const json& s = p.result->summary;
       for (const char* key : {"horizon", "m", "dx", "nodes", "pd_nodes"}) row[key] = s.contains(key) ? s[key] : json();
@@ -114,7 +114,8 @@ json study_report(const StudyRow& study, const std::vector<StudyPointRow>& point
   std::map<std::string, std::vector<std::size_t>> groups;
   for (std::size_t i = 0; i < rows.size(); ++i) {
     const auto& row = rows[i];
-    if (row["status"] != "succeeded" || !row.contains("m") || !row["m"].is_number()) continue;
+    if (parse_job_status(row["status"].get<std::string>()) != JobStatus::succeeded || !row.contains("m") || !row["m"].is_number())
+      continue;
     json key = json::object();
     std::ostringstream m;
     m.precision(12);

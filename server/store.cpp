@@ -9,8 +9,45 @@
 
 namespace ccmpd::server {
 
-bool is_final_status(const std::string& status) {
-  return status == "succeeded" || status == "failed" || status == "cancelled";
+const char* to_string(JobStatus status) {
+  switch (status) {
+    case JobStatus::queued: return "queued";
+    case JobStatus::running: return "running";
+    case JobStatus::succeeded: return "succeeded";
+    case JobStatus::failed: return "failed";
+    case JobStatus::cancelled: return "cancelled";
+  }
+  return "failed";
+}
+
+std::optional<JobStatus> parse_job_status(std::string_view name) {
+  for (const JobStatus s : kJobStatuses)
+    if (name == to_string(s)) return s;
+  return std::nullopt;
+}
+
+bool is_final(JobStatus status) {
+  return status == JobStatus::succeeded || status == JobStatus::failed || status == JobStatus::cancelled;
+}
+
+bool is_final_status(const std::string& name) {
+  const auto status = parse_job_status(name);
+  return status && is_final(*status);
+}
+
+StatusCounts zero_counts() {
+  StatusCounts counts;
+  for (const JobStatus s : kJobStatuses) counts[to_string(s)] = 0;
+  return counts;
+}
+
+int count_of(const StatusCounts& counts, JobStatus status) {
+  const auto it = counts.find(to_string(status));
+  return it == counts.end() ? 0 : it->second;
+}
+
+bool all_final(const StatusCounts& counts) {
+  return count_of(counts, JobStatus::queued) == 0 && count_of(counts, JobStatus::running) == 0;
 }
 
 namespace {
@@ -42,7 +79,10 @@ JobRow read_job(const Stmt& s, int c0 = 0) {
   r.spec_hash = s.text(c0 + 1);
   r.spec = s.js(c0 + 2);
   r.scene = s.text(c0 + 3);
-  r.status = s.text(c0 + 4);
+  const std::string status = s.text(c0 + 4);
+  const auto parsed = parse_job_status(status);
+  if (!parsed) throw std::runtime_error("sqlite: job " + std::to_string(r.id) + " has the unknown status '" + status + "'");
+  r.status = *parsed;
   r.attempts = static_cast<int>(s.i64(c0 + 5));
   r.max_attempts = static_cast<int>(s.i64(c0 + 6));
   r.progress = s.f64(c0 + 7);
@@ -266,7 +306,7 @@ std::vector<JobRow> Store::jobs(const JobFilter& f) {
   sql += " ORDER BY j.id LIMIT ?4";
   Stmt s(db_, sql.c_str());
   s.bind(1, f.after_id);
-  if (f.status) s.bind(2, *f.status);
+  if (f.status) s.bind(2, std::string(to_string(*f.status)));
   if (f.study) s.bind(3, *f.study);
   s.bind(4, f.limit);
   std::vector<JobRow> out;
@@ -309,14 +349,13 @@ std::vector<StudyPointRow> Store::study_points(std::int64_t study_id) {
   return out;
 }
 
-std::map<std::string, int> Store::study_counts(std::int64_t study_id) {
+StatusCounts Store::study_counts(std::int64_t study_id) {
   std::lock_guard lock(mutex_);
   Stmt s(db_,
          "SELECT j.status, count(*) FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 "
          "GROUP BY j.status");
   s.bind(1, study_id);
-  std::map<std::string, int> out;
-  for (const char* st : kStatuses) out[st] = 0;
+  StatusCounts out = zero_counts();
   while (s.step()) out[s.text(0)] = static_cast<int>(s.i64(1));
   return out;
 }
@@ -480,16 +519,16 @@ CancelResult Store::cancel_job(std::int64_t id) {
   Stmt s(db_, "SELECT status, attempts FROM jobs WHERE id = ?1");
   s.bind(1, id);
   if (!s.step()) return CancelResult::not_found;
-  const std::string status = s.text(0);
+  const auto status = parse_job_status(s.text(0));
   const auto attempt = s.i64(1);
-  if (is_final_status(status)) return CancelResult::already_final;
+  if (!status || is_final(*status)) return CancelResult::already_final;
   const double now = clock_.now();
   Stmt u(db_,
          "UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = '', lease_expires = 0, "
          "error = 'cancelled by request' WHERE id = ?1");
   u.bind(1, id).bind(2, now);
   u.exec();
-  if (status == "running") {
+  if (status == JobStatus::running) {
     Stmt a(db_,
            "UPDATE attempts SET outcome = 'cancelled', finished_at = ?3 WHERE job_id = ?1 AND attempt = ?2 AND "
            "outcome = 'running'");

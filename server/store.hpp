@@ -13,7 +13,9 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <ostream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "clock.hpp"
@@ -25,15 +27,40 @@ namespace ccmpd::server {
 
 using json = nlohmann::json;
 
-inline constexpr const char* kStatuses[] = {"queued", "running", "succeeded", "failed", "cancelled"};
-bool is_final_status(const std::string& status);
+/// A job's state: queued -> running -> succeeded | failed | cancelled. The status column of the
+/// jobs table and every JSON answer hold the names to_string gives: exactly the spec contract's
+/// five status strings.
+enum class JobStatus { queued, running, succeeded, failed, cancelled };
+inline constexpr JobStatus kJobStatuses[] = {JobStatus::queued, JobStatus::running, JobStatus::succeeded,
+                                             JobStatus::failed, JobStatus::cancelled};
+
+/// "queued", "running", "succeeded", "failed", "cancelled".
+const char* to_string(JobStatus status);
+/// The status a name stands for; nullopt for any other text.
+std::optional<JobStatus> parse_job_status(std::string_view name);
+/// succeeded, failed and cancelled are final: nothing happens to such a job any more.
+bool is_final(JobStatus status);
+/// is_final of the status a name stands for (false for an unknown name).
+bool is_final_status(const std::string& name);
+/// JSON answers write a status as its name.
+inline void to_json(json& j, JobStatus status) { j = to_string(status); }
+inline std::ostream& operator<<(std::ostream& os, JobStatus status) { return os << to_string(status); }
+
+/// Jobs per status name, every status present (0 when none): the "counts" of the JSON answers.
+using StatusCounts = std::map<std::string, int>;
+/// Every status at 0.
+StatusCounts zero_counts();
+/// The count of one status (0 when it is not in counts).
+int count_of(const StatusCounts& counts, JobStatus status);
+/// No job queued or running: every job counted has reached a final status.
+bool all_final(const StatusCounts& counts);
 
 struct JobRow {
   std::int64_t id = 0;
   std::string spec_hash;
   json spec;                 // the resolved spec document
   std::string scene;
-  std::string status;
+  JobStatus status = JobStatus::queued;
   int attempts = 0;          // claims so far
   int max_attempts = 3;      // lease expiries tolerated before the job fails
   double progress = 0.0;     // fraction of the current attempt
@@ -111,14 +138,14 @@ struct StudyPointInput {
 
 struct SubmitOutcome {
   std::int64_t id = 0;
-  std::string status;
+  std::string status;     // the job's status name; "submitted" for a study
   bool existing = false;  // an equal job (or study) was already there
 };
 
 enum class CancelResult { not_found, cancelled, already_final };
 
 struct JobFilter {
-  std::optional<std::string> status;
+  std::optional<JobStatus> status;
   std::optional<std::int64_t> study;
   std::int64_t after_id = 0;  // keyset cursor: jobs with id > after_id
   int limit = 50;
@@ -150,7 +177,7 @@ class Store {
   /// Every study, newest first (GET /v1/studies, the dashboard's list).
   std::vector<StudyRow> studies();
   std::vector<StudyPointRow> study_points(std::int64_t study_id);
-  std::map<std::string, int> study_counts(std::int64_t study_id);
+  StatusCounts study_counts(std::int64_t study_id);
   std::optional<ResultRow> result(std::int64_t job_id);
   json history(std::int64_t job_id);
   int result_count();

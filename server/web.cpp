@@ -64,7 +64,7 @@ json study_summary(Store& store, const StudyRow& study) {
     if (is_final_status(status)) progress += n;
   }
   JobFilter running;
-  running.status = "running";
+  running.status = JobStatus::running;
   running.study = study.id;
   running.limit = 500;
   for (;;) {
@@ -81,7 +81,7 @@ json study_summary(Store& store, const StudyRow& study) {
             {"created_at", study.created_at},
             {"points", npoints},
             {"counts", counts},
-            {"done", counts["queued"] == 0 && counts["running"] == 0},
+            {"done", all_final(counts)},
             {"progress", npoints == 0 ? 1.0 : progress / static_cast<double>(npoints)},
             {"links", {{"self", "/v1/studies/" + ref}, {"report", "/v1/studies/" + ref + "/report"}}}};
   if (study.doc.contains("base") && study.doc["base"].is_object()) v["scene"] = study.doc["base"].value("scene", "");
@@ -128,7 +128,7 @@ void register_web_routes(httplib::Server& server, Store& store) {
     auto job = id > 0 ? store.job(id) : std::nullopt;
     if (!job) return not_found(req, res, "no job " + std::string(req.matches[1]));
     auto result = store.result(job->id);
-    if (!result) return not_found(req, res, "job " + job_ref(job->id) + " has no result (status " + job->status + ")");
+    if (!result) return not_found(req, res, "job " + job_ref(job->id) + " has no result (status " + to_string(job->status) + ")");
     auto file = read_result_file(result->h5_path);
     if (!file) return not_found(req, res, "cannot read the result file of " + job_ref(job->id));
     const json& nodes = (*file).contains("nodes") ? (*file)["nodes"] : json::object();

@@ -15,7 +15,7 @@ StudyPointRow point(int i, double dx, double m, double sum_f, const json& values
   p.point = i;
   p.values = values;
   p.job.id = 10 + i;
-  p.job.status = "succeeded";
+  p.job.status = JobStatus::succeeded;
   ResultRow r;
   r.job_id = p.job.id;
   json f = json::array(), e = json::array();
@@ -54,7 +54,7 @@ TEST(Report, FitsDeltaAtFixedMOnly) {
       point(3, 0.5, 3, -c * 2.25, {{"/grid/dx", 0.5}, {"/m", 3}}),
       point(4, 1.0 / 6.0, 3, -c * 0.25, {{"/grid/dx", 1.0 / 6.0}, {"/m", 3}}),
   };
-  pts[2].job.status = "running";  // an unfinished point is listed but not fitted
+  pts[2].job.status = JobStatus::running;  // an unfinished point is listed but not fitted
   pts[2].result.reset();
   const json report = study_report(study, pts);
   EXPECT_EQ(report["study"], "s3");
@@ -112,7 +112,7 @@ TEST(Report, CsvHasOneRowPerPointAndTheFit) {
   study.mode = "zip";
   study.doc = {{"sweep", {{"/grid/dx", json::array()}}}};
   std::vector<StudyPointRow> pts = {point(0, 1.0, 3, -9e-8, {{"/grid/dx", 1.0}}), point(1, 0.5, 3, -2.25e-8, {{"/grid/dx", 0.5}})};
-  pts[1].job.status = "failed";
+  pts[1].job.status = JobStatus::failed;
   pts[1].job.error = "killed, \"limit\"";
   pts[1].result.reset();
   const std::string csv = report_csv(study_report(study, pts));

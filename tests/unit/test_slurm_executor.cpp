@@ -126,7 +126,7 @@ TEST_F(SlurmTest, OneArrayPerChunkWithAManifest) {
   }
   const std::string script = ccmpd::test::read_file(slurm.submitted[0].script);
   EXPECT_NE(script.find("'/opt/ccmpd/bin/ccmpd' slurm-task"), std::string::npos);
-  for (auto id : jobs) EXPECT_EQ(store->job(id)->status, "running");
+  for (auto id : jobs) EXPECT_EQ(store->job(id)->status, JobStatus::running);
   EXPECT_EQ(ex.active_chunks(), 2u);
 }
 
@@ -153,7 +153,7 @@ TEST_F(SlurmTest, DoneMarkersAreIngestedCancelsScancelAndVanishedTasksFail) {
   slurm.task_states = {{0, "COMPLETED"}, {1, "RUNNING"}, {2, "PENDING"}, {3, "NODE_FAIL"}};
   EXPECT_EQ(ex.follow_once(*store), 2);  // task 0 ingested, task 1 scancelled
   const auto j0 = store->job(jobs[0]);
-  EXPECT_EQ(j0->status, "succeeded");
+  EXPECT_EQ(j0->status, JobStatus::succeeded);
   const auto r0 = store->result(jobs[0]);
   ASSERT_TRUE(r0);
   EXPECT_DOUBLE_EQ(r0->summary["e_r"][0].get<double>(), 1e-3);
@@ -163,18 +163,18 @@ TEST_F(SlurmTest, DoneMarkersAreIngestedCancelsScancelAndVanishedTasksFail) {
   auto h5 = read_result_file(r0->h5_path);
   ASSERT_TRUE(h5) << ccmpd::format_errors(h5.errors());
   EXPECT_EQ(slurm.cancelled, (std::vector<std::pair<std::string, int>>{{"100", 1}}));
-  EXPECT_EQ(store->job(jobs[1])->status, "cancelled");
-  EXPECT_EQ(store->job(jobs[3])->status, "running");  // within the grace period
+  EXPECT_EQ(store->job(jobs[1])->status, JobStatus::cancelled);
+  EXPECT_EQ(store->job(jobs[3])->status, JobStatus::running);  // within the grace period
 
   clock.advance(31);
   EXPECT_EQ(ex.follow_once(*store), 1);
-  EXPECT_EQ(store->job(jobs[3])->status, "failed");
+  EXPECT_EQ(store->job(jobs[3])->status, JobStatus::failed);
   EXPECT_NE(store->job(jobs[3])->error.find("NODE_FAIL"), std::string::npos);
 
   // Task 2 finally runs: the last marker ends the chunk.
   EXPECT_EQ(run_slurm_task(man, 2, "", engine), 0);
   EXPECT_EQ(ex.follow_once(*store), 1);
-  EXPECT_EQ(store->job(jobs[2])->status, "succeeded");
+  EXPECT_EQ(store->job(jobs[2])->status, JobStatus::succeeded);
   EXPECT_DOUBLE_EQ(store->result(jobs[2])->summary["e_r"][0].get<double>(), 3e-3);
   EXPECT_EQ(ex.active_chunks(), 0u);
   EXPECT_FALSE(fs::exists(chunk));  // the finished chunk is removed
@@ -192,7 +192,7 @@ TEST_F(SlurmTest, EngineFailureReachesTheStore) {
   slurm.task_states = {{0, "PENDING"}, {1, "PENDING"}, {2, "PENDING"}, {3, "PENDING"}, {4, "FAILED"}};
   EXPECT_EQ(ex.follow_once(*store), 1);
   const auto j = store->job(bad);
-  EXPECT_EQ(j->status, "failed");
+  EXPECT_EQ(j->status, JobStatus::failed);
   EXPECT_NE(j->error.find("singular matrix"), std::string::npos);
 }
 
@@ -201,10 +201,10 @@ TEST_F(SlurmTest, RefusedSubmissionFailsTheChunk) {
   SlurmExecutor ex(dir / "db.sqlite", slurm, clock, config, "o");
   EXPECT_EQ(ex.dispatch_once(*store), 0);
   for (int i = 0; i < 3; ++i) {
-    EXPECT_EQ(store->job(jobs[i])->status, "failed");
+    EXPECT_EQ(store->job(jobs[i])->status, JobStatus::failed);
     EXPECT_NE(store->job(jobs[i])->error.find("invalid partition"), std::string::npos);
   }
-  EXPECT_EQ(store->job(jobs[3])->status, "queued");
+  EXPECT_EQ(store->job(jobs[3])->status, JobStatus::queued);
   EXPECT_EQ(ex.active_chunks(), 0u);
 }
 

@@ -79,7 +79,7 @@ TEST_F(StoreTest, ClaimsTakeOldestFirstAndNeverTwice) {
   EXPECT_EQ(c2->job_id, b.id);
   EXPECT_EQ(c1->attempt, 1);
   EXPECT_EQ(c1->spec["tag"], "a");
-  EXPECT_EQ(store->job(a.id)->status, "running");
+  EXPECT_EQ(store->job(a.id)->status, JobStatus::running);
   EXPECT_EQ(store->job(a.id)->lease_owner, "w1");
   EXPECT_DOUBLE_EQ(store->job(a.id)->lease_expires, clock.now() + 10);
 }
@@ -93,7 +93,7 @@ TEST_F(StoreTest, HeartbeatExtendsLeaseAndRecordsProgress) {
   clock.advance(8);  // 16 s after the claim: only alive thanks to the heartbeat
   EXPECT_EQ(store->requeue_expired(), 0);
   const auto j = store->job(c->job_id);
-  EXPECT_EQ(j->status, "running");
+  EXPECT_EQ(j->status, JobStatus::running);
   EXPECT_DOUBLE_EQ(j->progress, 0.3);
   EXPECT_EQ(j->stage, "reactions");
 }
@@ -104,7 +104,7 @@ TEST_F(StoreTest, ExpiredLeaseRequeuesAndTheOldAttemptCanStoreNothing) {
   ASSERT_TRUE(first);
   clock.advance(6);
   EXPECT_EQ(store->requeue_expired(), 1);
-  EXPECT_EQ(store->job(a.id)->status, "queued");
+  EXPECT_EQ(store->job(a.id)->status, JobStatus::queued);
   auto second = store->claim("w2", 5);
   ASSERT_TRUE(second);
   EXPECT_EQ(second->attempt, 2);
@@ -128,7 +128,7 @@ TEST_F(StoreTest, LeaseExpiringOnEveryAttemptFailsTheJob) {
     EXPECT_EQ(store->requeue_expired(), 1);
   }
   const auto j = store->job(a.id);
-  EXPECT_EQ(j->status, "failed");
+  EXPECT_EQ(j->status, JobStatus::failed);
   EXPECT_NE(j->error.find("lease expired"), std::string::npos);
   EXPECT_FALSE(store->claim("w", 1).has_value());
 }
@@ -140,7 +140,7 @@ TEST_F(StoreTest, ResultIsStoredOnceWithHistory) {
   EXPECT_FALSE(store->complete(*c, record(0.6)));  // a second completion changes nothing
   EXPECT_EQ(store->result_count(), 1);
   const auto j = store->job(a.id);
-  EXPECT_EQ(j->status, "succeeded");
+  EXPECT_EQ(j->status, JobStatus::succeeded);
   EXPECT_DOUBLE_EQ(j->progress, 1.0);
   const auto r = store->result(a.id);
   EXPECT_EQ(r->summary["e_r"][0], 0.5);
@@ -162,7 +162,7 @@ TEST_F(StoreTest, CancelQueuedAndRunning) {
   EXPECT_EQ(store->cancel_job(999), CancelResult::not_found);
   EXPECT_FALSE(store->heartbeat(*c, 10, 0.5, "x"));  // the worker learns of it and kills the child
   EXPECT_FALSE(store->complete(*c, record(0.1)));
-  EXPECT_EQ(store->job(a.id)->status, "cancelled");
+  EXPECT_EQ(store->job(a.id)->status, JobStatus::cancelled);
   EXPECT_EQ(store->result_count(), 0);
 }
 
@@ -172,7 +172,7 @@ TEST_F(StoreTest, FailRecordsTheReason) {
   RunStats st;
   st.exit_code = 2;
   EXPECT_TRUE(store->fail(*c, "invalid spec: /grid/dx", st));
-  EXPECT_EQ(store->job(a.id)->status, "failed");
+  EXPECT_EQ(store->job(a.id)->status, JobStatus::failed);
   EXPECT_EQ(store->job(a.id)->error, "invalid spec: /grid/dx");
   EXPECT_EQ(store->attempts(a.id)[0]["exit_code"], 2);
 }
@@ -181,7 +181,7 @@ TEST_F(StoreTest, ReleaseGivesTheJobBackUncounted) {
   const auto a = store->submit_job(job_with("a"), false);
   auto c = store->claim("w", 10);
   EXPECT_TRUE(store->release(*c, "shutdown"));
-  EXPECT_EQ(store->job(a.id)->status, "queued");
+  EXPECT_EQ(store->job(a.id)->status, JobStatus::queued);
   EXPECT_EQ(store->job(a.id)->attempts, 0);
   EXPECT_EQ(store->claim("w", 10)->attempt, 1);
 }
@@ -193,8 +193,8 @@ TEST_F(StoreTest, ForeignLeasesEndOnRestart) {
   auto mine = store->claim("host:2:200/w0", 1000);
   EXPECT_EQ(store->expire_foreign_leases("host:2:200"), 1);
   EXPECT_EQ(store->requeue_expired(), 1);
-  EXPECT_EQ(store->job(old->job_id)->status, "queued");
-  EXPECT_EQ(store->job(mine->job_id)->status, "running");
+  EXPECT_EQ(store->job(old->job_id)->status, JobStatus::queued);
+  EXPECT_EQ(store->job(mine->job_id)->status, JobStatus::running);
 }
 
 TEST_F(StoreTest, ListingPagesWithACursorAndFilters) {
@@ -211,7 +211,7 @@ TEST_F(StoreTest, ListingPagesWithACursorAndFilters) {
   f.after_id = p2.back().id;
   EXPECT_EQ(store->jobs(f).size(), 1u);
   JobFilter cancelled;
-  cancelled.status = "cancelled";
+  cancelled.status = JobStatus::cancelled;
   auto c = store->jobs(cancelled);
   ASSERT_EQ(c.size(), 1u);
   EXPECT_EQ(c[0].id, 2);
@@ -249,7 +249,7 @@ TEST(StorePersistence, StateSurvivesReopen) {
   }
   auto s = Store::open(dir / "db.sqlite", clock);
   ASSERT_TRUE(s.ok());
-  EXPECT_EQ((*s)->job(id)->status, "succeeded");
+  EXPECT_EQ((*s)->job(id)->status, JobStatus::succeeded);
   EXPECT_EQ((*s)->result(id)->summary["e_r"][0], 0.7);
   EXPECT_TRUE((*s)->healthy());
 }

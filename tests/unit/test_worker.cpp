@@ -118,7 +118,7 @@ TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
   };
   EXPECT_EQ(run_one(), ExecOutcome::succeeded);
   const auto job = store->job(job_id);
-  EXPECT_EQ(job->status, "succeeded");
+  EXPECT_EQ(job->status, JobStatus::succeeded);
   const auto result = store->result(job_id);
   ASSERT_TRUE(result);
   EXPECT_EQ(result->summary["e_r"][0], 5.0e-4);
@@ -153,7 +153,7 @@ TEST_F(WorkerTest, InvalidSpecExitFailsWithTheMessage) {
   };
   EXPECT_EQ(run_one(), ExecOutcome::failed);
   const auto job = store->job(job_id);
-  EXPECT_EQ(job->status, "failed");
+  EXPECT_EQ(job->status, JobStatus::failed);
   EXPECT_NE(job->error.find("invalid spec"), std::string::npos);
   EXPECT_NE(job->error.find("/grid/dx"), std::string::npos);
   EXPECT_TRUE(writer.files.empty());
@@ -197,7 +197,7 @@ TEST_F(WorkerTest, CancelWhileRunningKillsAndStoresNothing) {
     return r;
   };
   EXPECT_EQ(run_one(), ExecOutcome::lost);
-  EXPECT_EQ(store->job(job_id)->status, "cancelled");
+  EXPECT_EQ(store->job(job_id)->status, JobStatus::cancelled);
   EXPECT_TRUE(writer.files.empty());
   EXPECT_EQ(store->result_count(), 0);
 }
@@ -209,7 +209,7 @@ TEST_F(WorkerTest, LeaseLostBeforeCommitDiscardsTheFile) {
     store->requeue_expired();
   };
   EXPECT_EQ(run_one(), ExecOutcome::lost);
-  EXPECT_EQ(store->job(job_id)->status, "queued");
+  EXPECT_EQ(store->job(job_id)->status, JobStatus::queued);
   EXPECT_EQ(store->result_count(), 0);
   ASSERT_EQ(writer.discarded.size(), 1u);
   EXPECT_EQ(writer.discarded[0], "/results/j1.h5");
@@ -224,6 +224,6 @@ TEST_F(WorkerTest, ShutdownReleasesTheJob) {
     return r;
   };
   EXPECT_EQ(run_one(), ExecOutcome::released);
-  EXPECT_EQ(store->job(job_id)->status, "queued");
+  EXPECT_EQ(store->job(job_id)->status, JobStatus::queued);
   EXPECT_EQ(store->job(job_id)->attempts, 0);
 }
