@@ -18,10 +18,10 @@ namespace {
 
 using namespace ccmpd;
 
+// A failure exits with exit_code(kind) of its first error (core/error.hpp): 2 invalid spec,
+// 3 refused for resources, 1 any other failure.
 constexpr int exit_ok = 0;
 constexpr int exit_failed = 1;
-constexpr int exit_invalid = 2;
-constexpr int exit_resource = 3;
 
 /// Progress lines on stderr, at most a few a second.
 class StderrProgress final : public Progress {
@@ -46,12 +46,7 @@ int report_errors(const std::vector<Error>& errors, const std::string& what) {
   for (const auto& e : errors) {
     std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(spec)" : e.pointer.c_str(), e.reason.c_str());
   }
-  if (errors.empty()) return exit_failed;
-  switch (errors.front().kind) {
-    case ErrorKind::invalid_spec: return exit_invalid;
-    case ErrorKind::resource: return exit_resource;
-    default: return exit_failed;
-  }
+  return errors.empty() ? exit_failed : exit_code(errors.front().kind);
 }
 
 Outcome<Spec> load_spec(const std::string& path) {

@@ -79,9 +79,7 @@ std::string owner_prefix() {
 int print_errors(const std::vector<Error>& errors, const std::string& what) {
   for (const auto& e : errors)
     std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(document)" : e.pointer.c_str(), e.reason.c_str());
-  if (!errors.empty() && errors.front().kind == ErrorKind::resource) return exit_refused;
-  if (!errors.empty() && errors.front().kind == ErrorKind::io) return exit_failed;
-  return exit_invalid;
+  return errors.empty() ? exit_failed : exit_code(errors.front().kind);
 }
 
 /// Everything a running service instance holds, in dependency order.

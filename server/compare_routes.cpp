@@ -32,16 +32,15 @@ struct Routes {
     res.status = status;
     res.set_content(response_body(problem(status, title, format_errors(errors), errors, req.path)), "application/problem+json");
   }
+  /// http_status of the first error, except that an io error here is the baseline store's: 503.
   static int status_of(const std::vector<Error>& errors) {
     if (errors.empty()) return 500;
-    switch (errors.front().kind) {
-      case ErrorKind::resource: return 409;
-      case ErrorKind::io: return 503;
-      default: return 422;
-    }
+    if (errors.front().kind == ErrorKind::io) return 503;
+    return http_status(errors.front().kind);
   }
   static const char* title_of(int status) {
-    return status == 409 ? "Conflict" : status == 503 ? "Store Unavailable" : status == 404 ? "Not Found" : "Invalid Request";
+    return status == 409 ? "Conflict" : status == 503 ? "Store Unavailable" : status == 404 ? "Not Found"
+           : status == 500 ? "Internal Error" : "Invalid Request";
   }
 
   /// The baseline store, opened on first use.

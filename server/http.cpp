@@ -328,7 +328,9 @@ struct HttpService::Impl {
       if (!read_json_body(req, res, body)) return;
       auto submitted = submit_job(store, body, flag(req, "force"));
       if (!submitted) {
-        return send_problem(res, req, 422, "Invalid Spec", format_errors(submitted.errors()), submitted.errors());
+        const int status = http_status(submitted.errors().front().kind);
+        return send_problem(res, req, status, status == 422 ? "Invalid Spec" : "Internal Error", format_errors(submitted.errors()),
+                            submitted.errors());
       }
       if (!submitted->existing && on_submit) on_submit();
       const std::string ref = job_ref(submitted->id);
@@ -398,7 +400,9 @@ struct HttpService::Impl {
       if (!read_json_body(req, res, body)) return;
       auto submitted = submit_study(store, body, flag(req, "force"));
       if (!submitted) {
-        return send_problem(res, req, 422, "Invalid Study", format_errors(submitted.errors()), submitted.errors());
+        const int status = http_status(submitted.errors().front().kind);
+        return send_problem(res, req, status, status == 422 ? "Invalid Study" : "Internal Error", format_errors(submitted.errors()),
+                            submitted.errors());
       }
       if (on_submit) on_submit();
       const std::string ref = study_ref(submitted->id);

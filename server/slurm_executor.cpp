@@ -56,27 +56,7 @@ std::string sanitize(const std::string& s) {
   return out;
 }
 
-std::string failure_text(const ChildResult& r, double wall_limit) {
-  std::string tail;
-  {
-    std::istringstream in(r.err_tail);
-    std::string line;
-    std::vector<std::string> lines;
-    while (std::getline(in, line))
-      if (!line.empty() && line[0] != '[') lines.push_back(line);
-    for (std::size_t i = lines.size() > 6 ? lines.size() - 6 : 0; i < lines.size(); ++i) tail += (tail.empty() ? "" : "\n") + lines[i];
-  }
-  if (!r.started) return "could not start the engine: " + r.start_error;
-  if (r.timed_out) return "wall-time limit of " + std::to_string(wall_limit) + " s exceeded; killed";
-  if (r.signal != 0) return "killed by signal " + std::to_string(r.signal) + (tail.empty() ? "" : ": " + tail);
-  switch (r.exit_code) {
-    case 2: return "invalid spec: " + tail;
-    case 3: return "refused (resources): " + tail;
-    default: return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
-  }
-}
-
-/// Moves a file into place (rename; copy + fsync + remove across filesystems).
+/// Moves a file into place (rename; across filesystems a copy to a temporary name, commit_file, remove).
 bool move_file(const std::string& from, const std::string& to) {
   std::error_code ec;
   fs::rename(from, to, ec);
@@ -488,7 +468,7 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
   json result = exited_ok ? json::parse(child.out, nullptr, false) : json();
   if (!exited_ok || result.is_discarded() || !result.is_object()) {
     done["ok"] = false;
-    done["error"] = exited_ok ? std::string("the engine's output is not a JSON document") : failure_text(child, wall);
+    done["error"] = exited_ok ? std::string("the engine's output is not a JSON document") : describe_failure(child, launch.limits);
   } else {
     ResultFile file = result_file_from_run(result, dir + "/out", json::parse(read_text(dir + "/spec.json"), nullptr, false),
                                            task.value("spec_sha256", std::string()));

@@ -150,6 +150,18 @@ class LeaseWatcher final : public ChildWatcher {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
+RunStats stats_of(const ChildResult& r) {
+  RunStats s;
+  s.wall_s = r.wall_s;
+  s.cpu_s = r.cpu_s;
+  s.max_rss_kb = r.max_rss_kb;
+  s.exit_code = r.exit_code;
+  s.signal = r.signal;
+  return s;
+}
+
+}  // namespace
+
 std::string describe_failure(const ChildResult& r, const Limits& limits) {
   const std::string tail = last_lines(r.err_tail, 6);
   if (!r.started) return "could not start the engine: " + r.start_error;
@@ -162,24 +174,11 @@ std::string describe_failure(const ChildResult& r, const Limits& limits) {
       what += "; the memory limit is " + std::to_string(limits.memory_bytes >> 20) + " MiB";
     return what + (tail.empty() ? "" : ": " + tail);
   }
-  switch (r.exit_code) {
-    case 2: return "invalid spec: " + tail;
-    case 3: return "refused (resources): " + tail;
-    default: return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
-  }
+  // The engine's exit status says what kind of error ended it (exit_code(ErrorKind)).
+  if (r.exit_code == exit_code(ErrorKind::invalid_spec)) return "invalid spec: " + tail;
+  if (r.exit_code == exit_code(ErrorKind::resource)) return "refused (resources): " + tail;
+  return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
 }
-
-RunStats stats_of(const ChildResult& r) {
-  RunStats s;
-  s.wall_s = r.wall_s;
-  s.cpu_s = r.cpu_s;
-  s.max_rss_kb = r.max_rss_kb;
-  s.exit_code = r.exit_code;
-  s.signal = r.signal;
-  return s;
-}
-
-}  // namespace
 
 ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& stopping) {
   namespace fs = std::filesystem;

@@ -40,6 +40,12 @@ bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& 
 /// Shared by the local workers and the Slurm executor.
 ResultFile result_file_from_run(const json& result, const std::string& out_dir, const json& spec, const std::string& spec_hash);
 
+/// Why a child run failed, as stored in the job's error: could not start, a limit, a signal, or its
+/// exit status read with exit_code(ErrorKind) ("invalid spec: ...", "refused (resources): ...",
+/// "run failed (exit 1): ..."), followed by its last stderr lines (progress lines left out).
+/// Shared by the local workers and the Slurm tasks.
+std::string describe_failure(const ChildResult& r, const Limits& limits);
+
 enum class ExecOutcome { succeeded, failed, lost, released };
 
 /// Runs one claimed job to its end.

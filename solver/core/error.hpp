@@ -8,8 +8,9 @@
 namespace ccmpd {
 
 enum class ErrorKind {
-  invalid_spec,  // the spec breaks the schema or a semantic rule (CLI exit 2, HTTP 422)
-  resource,      // refused up front: the run would not fit this machine (CLI exit 3)
+  invalid_spec,  // the spec breaks the schema or a semantic rule (exit 2, HTTP 422)
+  resource,      // refused up front: the run would not fit this machine, the data directory is in
+                 // use, a study is not finished yet (exit 3, HTTP 409)
   numerical,     // the numerics failed (singular matrix, NaN, no convergence)
   io,            // reading or writing files failed
   cancelled,     // the caller asked to stop
@@ -26,6 +27,15 @@ struct Error {
 /// "pointer: reason" lines, one per error.
 std::string format_errors(const std::vector<Error>& errors);
 const char* kind_name(ErrorKind kind);
+
+/// The exit status of `ccmpd run` / `validate` / `study` / `serve` failing with an error of this kind
+/// (0 is success): invalid_spec 2, resource 3, everything else (numerical, io, cancelled, internal) 1.
+/// The job workers read a child's exit status back with the same map.
+int exit_code(ErrorKind kind);
+
+/// The HTTP status of a request refused with an error of this kind: invalid_spec 422, resource 409
+/// (the request conflicts with what the store holds), everything else 500.
+int http_status(ErrorKind kind);
 
 /// A number for messages: shortest form with up to 10 significant digits (30, not 30.000000).
 std::string format_number(double v);

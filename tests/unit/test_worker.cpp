@@ -160,6 +160,42 @@ TEST_F(WorkerTest, InvalidSpecExitFailsWithTheMessage) {
   EXPECT_EQ(store->result_count(), 0);
 }
 
+TEST_F(WorkerTest, NumericalFailureIsARunFailureNotAnInvalidSpec) {
+  // `ccmpd run` exits with exit_code(numerical) when the numerics fail (singular matrix, NaN).
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    return exited(ccmpd::exit_code(ccmpd::ErrorKind::numerical), "",
+                  "[ 40%] solve\nccmpd: run failed: (spec): the stiffness matrix is singular\n");
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  const auto job = store->job(job_id);
+  EXPECT_EQ(job->status, JobStatus::failed);
+  EXPECT_EQ(job->error.rfind("run failed (exit 1)", 0), 0u) << job->error;
+  EXPECT_NE(job->error.find("singular"), std::string::npos) << job->error;
+  EXPECT_EQ(job->error.find("invalid spec"), std::string::npos) << job->error;
+  EXPECT_EQ(job->error.find("[ 40%]"), std::string::npos) << job->error;  // progress lines are left out
+  EXPECT_EQ(store->result_count(), 0);
+}
+
+TEST(WorkerFailure, TheExitStatusOfEachErrorKindReadsBackAsThatKind) {
+  using ccmpd::ErrorKind;
+  EXPECT_EQ(ccmpd::exit_code(ErrorKind::invalid_spec), 2);
+  EXPECT_EQ(ccmpd::exit_code(ErrorKind::resource), 3);
+  EXPECT_EQ(ccmpd::http_status(ErrorKind::invalid_spec), 422);
+  EXPECT_EQ(ccmpd::http_status(ErrorKind::resource), 409);
+  const Limits limits;
+  for (const ErrorKind kind : {ErrorKind::numerical, ErrorKind::io, ErrorKind::cancelled, ErrorKind::internal}) {
+    SCOPED_TRACE(ccmpd::kind_name(kind));
+    // Only a spec error is an invalid spec: the others are failed runs (exit 1, HTTP 500).
+    EXPECT_EQ(ccmpd::exit_code(kind), 1);
+    EXPECT_EQ(ccmpd::http_status(kind), 500);
+    const std::string why = describe_failure(exited(ccmpd::exit_code(kind), "", "ccmpd: run failed: x\n"), limits);
+    EXPECT_EQ(why.rfind("run failed (exit 1): ", 0), 0u) << why;
+  }
+  EXPECT_EQ(describe_failure(exited(ccmpd::exit_code(ErrorKind::invalid_spec), "", "ccmpd: x\n"), limits).rfind("invalid spec: ", 0), 0u);
+  EXPECT_EQ(describe_failure(exited(ccmpd::exit_code(ErrorKind::resource), "", "ccmpd: x\n"), limits).rfind("refused (resources): ", 0),
+            0u);
+}
+
 TEST_F(WorkerTest, CrashAndTimeoutFail) {
   launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
     ChildResult r = exited(-1, "");
