@@ -1,4 +1,4 @@
-# The study service (HTTP job server, SQLite queue, HDF5 results); see issue 5 and docs/service.md.
+# The study service (HTTP job server, SQLite queue, HDF5 results); see docs/service.md.
 find_package(SQLite3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
@@ -27,5 +27,5 @@ target_link_libraries(ccmpd_server
   PRIVATE SQLite::SQLite3 ${HDF5_C_LIBRARIES} PkgConfig::HTTPLIB OpenSSL::Crypto Threads::Threads)
 include(${CMAKE_CURRENT_SOURCE_DIR}/web.cmake)
 
-# Issue 8: baselines, comparisons (JSON + HTML), the nightly suite, the Slurm executor.
+# Baselines, comparisons (JSON + HTML), the nightly suite, the Slurm executor.
 target_sources(ccmpd_server PRIVATE compare.cpp baseline.cpp compare_routes.cpp slurm_executor.cpp nightly_commands.cpp)

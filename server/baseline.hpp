@@ -1,5 +1,5 @@
 #pragma once
-// Baselines and stored comparisons (issue 8). A baseline is a named, frozen snapshot of one or
+// Baselines and stored comparisons. A baseline is a named, frozen snapshot of one or
 // more finished studies (see compare.hpp): the snapshot keeps every point's values, spec hash, code
 // version and metrics, so later changes to the store do not move it. Both live in the service's
 // SQLite database, in tables of their own (`baselines`, `comparisons`), over a connection of

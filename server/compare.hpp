@@ -1,5 +1,5 @@
 #pragma once
-// Comparisons of a candidate run of one or more studies against a baseline (issue 8).
+// Comparisons of a candidate run of one or more studies against a baseline.
 //
 // Both sides are snapshots: frozen JSON copies of studies (per point the swept values, spec hash,
 // code version, status, e_r and sum_F per component, wall/CPU time, and the per-step history of

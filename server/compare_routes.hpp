@@ -1,5 +1,5 @@
 #pragma once
-// HTTP routes of baselines and comparisons (issue 8), installed by http.cpp next to the study
+// HTTP routes of baselines and comparisons, installed by http.cpp next to the study
 // service's own routes:
 //   POST /v1/baselines {"name", "study" | "studies", "description"?, "replace"?}   201
 //   GET  /v1/baselines, GET /v1/baselines/{name}, DELETE /v1/baselines/{name}

@@ -453,7 +453,7 @@ struct HttpService::Impl {
 
     server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_study(req, res, req.matches[1]); });
 
-    // The dashboard (issue 6): web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
+    // The dashboard: web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
     register_web_routes(server, store);
   }
 
@@ -498,7 +498,7 @@ struct HttpService::Impl {
       }
     });
     routes();
-    register_comparison_routes(server, store, config.db_path);  // issue 8
+    register_comparison_routes(server, store, config.db_path);  // baselines and comparisons
   }
 };
 

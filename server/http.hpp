@@ -1,5 +1,5 @@
 #pragma once
-// The HTTP API (cpp-httplib): endpoints of shared/contract.md plus job listing, HDF5 download,
+// The HTTP API (cpp-httplib): the endpoints of the spec contract plus job listing, HDF5 download,
 // schema, OpenAPI document and study cancel. Errors are RFC 9457 application/problem+json naming
 // the JSON Pointer. Request bodies: Content-Length only (chunked -> 411, CVE-2025-46728), no
 // Content-Encoding (415), at most max_body bytes (413). With a token, every POST needs

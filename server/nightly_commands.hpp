@@ -1,6 +1,6 @@
 #pragma once
-// `ccmpd baseline`, `ccmpd compare`, `ccmpd snapshot`, `ccmpd nightly` and `ccmpd slurm-task`
-// (issue 8), registered into the CLI by cli/main.cpp. See docs/nightly.md.
+// `ccmpd baseline`, `ccmpd compare`, `ccmpd snapshot`, `ccmpd nightly` and `ccmpd slurm-task`,
+// registered into the CLI by cli/main.cpp. See docs/nightly.md.
 #include <memory>
 
 #include "commands.hpp"

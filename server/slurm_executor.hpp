@@ -1,5 +1,5 @@
 #pragma once
-// The Slurm executor (issue 8): `ccmpd serve --executor slurm` claims queued jobs in chunks and
+// The Slurm executor: `ccmpd serve --executor slurm` claims queued jobs in chunks and
 // submits each chunk as one job array (`sbatch --array=0-N%K`). A manifest in a shared directory
 // lists the chunk's tasks; task SLURM_ARRAY_TASK_ID runs `ccmpd slurm-task MANIFEST`, which runs
 // `ccmpd run` in a child, writes the HDF5 result file and then a done marker (JSON, written to a

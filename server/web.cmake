@@ -1,4 +1,4 @@
-# Dashboard (issue 6): web-static/ and the example specs of jobs/ are embedded into the binary, so
+# Dashboard: web-static/ and the example specs of jobs/ are embedded into the binary, so
 # that `ccmpd serve` serves them wherever it runs (CCMPD_WEB_STATIC=DIR serves a directory instead).
 file(GLOB CCMPD_WEB_FILES RELATIVE ${CMAKE_SOURCE_DIR}/web-static CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/web-static/*)
 list(FILTER CCMPD_WEB_FILES EXCLUDE REGEX "(^|/)\\.")

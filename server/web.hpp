@@ -1,5 +1,5 @@
 #pragma once
-// The dashboard (issue 6): the static files of web-static/ at `/`, and the few endpoints it needs
+// The dashboard: the static files of web-static/ at `/`, and the few endpoints it needs
 // beyond the study service's: GET /v1/studies (list with counts and progress), GET /v1/examples
 // (the specs and studies of jobs/), GET /v1/jobs/{id}/spec (the resolved spec), GET
 // /v1/jobs/{id}/nodes (node coordinates, reactions and, for plate2d, the out-of-balance map b from
