@@ -7,12 +7,12 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <sstream>
 #include <thread>
 
 #include "clock.hpp"
+#include "core/atomic_file.hpp"
 #include "h5_result.hpp"
 #include "http.hpp"
 #include "launcher.hpp"
@@ -79,9 +79,7 @@ std::string owner_prefix() {
 int print_errors(const std::vector<Error>& errors, const std::string& what) {
   for (const auto& e : errors)
     std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(document)" : e.pointer.c_str(), e.reason.c_str());
-  if (!errors.empty() && errors.front().kind == ErrorKind::resource) return exit_refused;
-  if (!errors.empty() && errors.front().kind == ErrorKind::io) return exit_failed;
-  return exit_invalid;
+  return errors.empty() ? exit_failed : exit_code(errors.front().kind);
 }
 
 /// Everything a running service instance holds, in dependency order.
@@ -208,9 +206,8 @@ class Commands final : public ServiceCommands {
     if (slurm) slurm->start();
     else inst.pool->start();
     if (!port_file_.empty()) {
-      const std::string tmp = port_file_ + ".tmp";
-      { std::ofstream(tmp) << port << "\n"; }
-      std::rename(tmp.c_str(), port_file_.c_str());
+      if (auto written = write_file_atomic(port_file_, std::to_string(port) + "\n"); !written)
+        std::fprintf(stderr, "ccmpd: serve: %s\n", written.errors().front().reason.c_str());
     }
     std::fprintf(stderr, "ccmpd: serving http://%s:%d/v1 (data %s, %d worker(s), code %s)\n", bind_.c_str(), port,
                  inst.dir->path().c_str(), serve_common_.workers, code_version());
@@ -257,10 +254,13 @@ class Commands final : public ServiceCommands {
       int done = 0, failed = 0, running = 0, cancelled = 0;
       double partial = 0.0;
       for (const auto& p : points) {
-        if (p.job.status == "succeeded") ++done;
-        else if (p.job.status == "failed") ++failed;
-        else if (p.job.status == "cancelled") ++cancelled;
-        else if (p.job.status == "running") { ++running; partial += p.job.progress; }
+        switch (p.job.status) {
+          case JobStatus::succeeded: ++done; break;
+          case JobStatus::failed: ++failed; break;
+          case JobStatus::cancelled: ++cancelled; break;
+          case JobStatus::running: ++running; partial += p.job.progress; break;
+          case JobStatus::queued: break;
+        }
       }
       const int total = static_cast<int>(points.size());
       const int finished = done + failed + cancelled;
@@ -296,8 +296,7 @@ class Commands final : public ServiceCommands {
       std::fprintf(stderr, "ccmpd: at m = %s the fitted order of sum_F in delta is %s (theory %d)\n",
                    fit["m"].dump().c_str(), fit["slope"].dump().c_str(), fit["theory"].get<int>());
     }
-    const auto counts = report["counts"];
-    const int ok = counts.contains("succeeded") ? counts["succeeded"].get<int>() : 0;
+    const int ok = report["counts"].value(to_string(JobStatus::succeeded), 0);
     return ok == static_cast<int>(report["points"].size()) ? exit_ok : exit_failed;
   }
 

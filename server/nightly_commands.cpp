@@ -10,13 +10,13 @@
 #include <cstdlib>
 #include <ctime>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <set>
 #include <sstream>
 #include <thread>
 
 #include "baseline.hpp"
+#include "core/atomic_file.hpp"
 #include "compare.hpp"
 #include "h5_result.hpp"
 #include "launcher.hpp"
@@ -57,17 +57,12 @@ Outcome<json> read_json_file(const std::string& path) {
   return doc;
 }
 
+/// Creates the parent directories, then write_file_atomic.
 bool write_file(const std::string& path, const std::string& text) {
   std::error_code ec;
   const fs::path p(path);
   if (p.has_parent_path()) fs::create_directories(p.parent_path(), ec);
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    if (!out) return false;
-  }
-  return std::rename(tmp.c_str(), path.c_str()) == 0;
+  return write_file_atomic(path, text).ok();
 }
 
 /// A side given on the command line: a snapshot file when such a file exists, else a name/ref.
@@ -131,8 +126,9 @@ class HttpBackend final : public Backend {
         const json counts = (*st).value("counts", json::object());
         for (const auto& [k, v] : counts.items()) {
           total += v.get<int>();
-          if (k == "succeeded") done += v.get<int>();
-          if (k == "failed" || k == "cancelled") failed += v.get<int>();
+          const auto status = parse_job_status(k);
+          if (status == JobStatus::succeeded) done += v.get<int>();
+          if (status == JobStatus::failed || status == JobStatus::cancelled) failed += v.get<int>();
         }
       }
       const std::string line = std::to_string(done) + "/" + std::to_string(total) + " succeeded, " + std::to_string(failed) + " failed";
@@ -268,12 +264,11 @@ class LocalBackend final : public Backend {
       int done = 0, total = 0, failed = 0;
       bool all = true;
       for (const auto id : nums) {
-        for (const auto& [k, v] : store_->study_counts(id)) {
-          total += v;
-          if (k == "succeeded") done += v;
-          if (k == "failed" || k == "cancelled") failed += v;
-          if (k == "queued" || k == "running") all = all && v == 0;
-        }
+        const StatusCounts counts = store_->study_counts(id);
+        for (const auto& [k, v] : counts) total += v;
+        done += count_of(counts, JobStatus::succeeded);
+        failed += count_of(counts, JobStatus::failed) + count_of(counts, JobStatus::cancelled);
+        all = all && all_final(counts);
       }
       const std::string line = std::to_string(done) + "/" + std::to_string(total) + " succeeded, " + std::to_string(failed) + " failed";
       if (!quiet && line != last) std::fprintf(stderr, "ccmpd: nightly: %s\n", line.c_str());

@@ -6,9 +6,9 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 
+#include "core/atomic_file.hpp"
 #include "spec/spec.hpp"
 #include "text_file.hpp"
 
@@ -150,25 +150,6 @@ class LeaseWatcher final : public ChildWatcher {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
-std::string describe_failure(const ChildResult& r, const Limits& limits) {
-  const std::string tail = last_lines(r.err_tail, 6);
-  if (!r.started) return "could not start the engine: " + r.start_error;
-  if (r.timed_out) return "wall-time limit of " + std::to_string(limits.wall_s) + " s exceeded; killed";
-  if (r.output_overflow) return "the engine printed more than the output limit; killed";
-  if (r.signal != 0) {
-    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + strsignal(r.signal) + ")";
-    if (r.signal == SIGXCPU) what += ": CPU-time limit exceeded";
-    else if (limits.memory_bytes > 0 && (r.signal == SIGABRT || r.signal == SIGSEGV || r.signal == SIGKILL))
-      what += "; the memory limit is " + std::to_string(limits.memory_bytes >> 20) + " MiB";
-    return what + (tail.empty() ? "" : ": " + tail);
-  }
-  switch (r.exit_code) {
-    case 2: return "invalid spec: " + tail;
-    case 3: return "refused (resources): " + tail;
-    default: return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
-  }
-}
-
 RunStats stats_of(const ChildResult& r) {
   RunStats s;
   s.wall_s = r.wall_s;
@@ -181,6 +162,24 @@ RunStats stats_of(const ChildResult& r) {
 
 }  // namespace
 
+std::string describe_failure(const ChildResult& r, const Limits& limits) {
+  const std::string tail = last_lines(r.err_tail, 6);
+  if (!r.started) return "could not start the engine: " + r.start_error;
+  if (r.timed_out) return "wall-time limit of " + std::to_string(limits.wall_s) + " s exceeded; killed";
+  if (r.output_overflow) return "the engine printed more than the output limit; killed";
+  if (r.signal != 0) {
+    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + strsignal(r.signal) + ")";
+    if (r.signal == SIGXCPU) what += ": CPU-time limit exceeded";
+    else if (limits.memory_bytes > 0 && (r.signal == SIGABRT || r.signal == SIGSEGV || r.signal == SIGKILL))
+      what += "; the memory limit is " + std::to_string(limits.memory_bytes >> 20) + " MiB";
+    return what + (tail.empty() ? "" : ": " + tail);
+  }
+  // The engine's exit status says what kind of error ended it (exit_code(ErrorKind)).
+  if (r.exit_code == exit_code(ErrorKind::invalid_spec)) return "invalid spec: " + tail;
+  if (r.exit_code == exit_code(ErrorKind::resource)) return "refused (resources): " + tail;
+  return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
+}
+
 ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& stopping) {
   namespace fs = std::filesystem;
   const std::string dir = config_.work_dir + "/j" + std::to_string(claim.job_id) + ".a" + std::to_string(claim.attempt);
@@ -188,13 +187,9 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   fs::remove_all(dir, ec);
   fs::create_directories(dir, ec);
   const std::string spec_path = dir + "/spec.json";
-  {
-    std::ofstream out(spec_path);
-    out << claim.spec.dump(2) << "\n";
-    if (!out) {
-      store_.fail(claim, "cannot write " + spec_path, {});
-      return ExecOutcome::failed;
-    }
+  if (auto written = write_file_atomic(spec_path, claim.spec.dump(2) + "\n"); !written) {
+    store_.fail(claim, written.errors().front().reason, {});
+    return ExecOutcome::failed;
   }
   LaunchSpec launch;
   launch.argv = {config_.engine, "run", spec_path, "--out", dir + "/out"};
