@@ -8,8 +8,8 @@
 #include <sstream>
 
 #include "scenes/brokenshire.hpp"
-#include "commands.hpp"
-#include "nightly_commands.hpp"
+#include "commands/commands.hpp"
+#include "commands/nightly_commands.hpp"
 #include "output.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"

@@ -16,9 +16,10 @@ inline double gaussian_weight(double r, double delta) { return std::exp(-4.0 * r
 
 /// First and second derivatives of both components at node p: for component k, entries
 /// 5k + {0: d/dx, 1: d/dy, 2: d2/dx2, 3: d2/dxdy, 4: d2/dy2}. With the basis
-/// P(xi) = (xi1, xi2, xi1^2/2, xi1 xi2, xi2^2/2) the PDDO functions g = w P^T A^-1,
-/// A = sum_j w P P^T A_j, make sum_j g(xi_j) (u_j - u_i) A_j exact for quadratic u (the 2D second
-/// order PDDO, orthogonality (Madenci 2016 eq. 20) on the discrete family). Zeros where A is singular.
+/// P(xi) = (xi1, xi2, xi1^2/2, xi1 xi2, xi2^2/2) (evaluated on xi/delta for conditioning, in 2D and
+/// 3D alike) the PDDO functions g = w P^T A^-1, A = sum_j w P P^T A_j, make sum_j g(xi_j) (u_j - u_i) A_j
+/// exact for quadratic u (the 2D second order PDDO, orthogonality (Madenci 2016 eq. 20) on the
+/// discrete family). Zeros where A is singular. One implementation serves both bases (pddo.cpp).
 std::array<double, 10> derivatives(const lps::Model& m, const std::vector<double>& u, std::size_t p);
 
 /// D2(u) = |u1,xx| + |u1,yy| + |u1,xy| + |u2,xx| + |u2,yy| + |u2,xy|, eq. (90), per node.

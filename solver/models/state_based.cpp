@@ -96,7 +96,7 @@ std::vector<double> dilatations(const Model& m, const std::vector<double>& u) {
     for (std::size_t s = 0; s < S; ++s) {
       if (m.alive[p * S + s] == 0) continue;
       const double e = bond_stretch(m, u, p, s) * m.r[s];
-      t += dilatation_term(m.mvol[p], m.omega, m.r[s], e, m.stencil[s].area);
+      t += lps_law::dilatation_term<2>(m.mvol[p], m.omega, m.r[s], e, m.stencil[s].area);
     }
     theta[p] = t;
   }
@@ -199,8 +199,8 @@ std::vector<double> reactions_from_laws(const Model& m, const std::vector<double
         if (m.alive[p * S + s] == 0) continue;
         const auto q = static_cast<std::size_t>(m.neighbour(p, s));
         const double e = bond_stretch(m, u, p, s) * m.r[s];
-        const double tij = force_scalar(m.kappa, m.mu, m.mvol[p], m.omega, theta[p], m.r[s], e);
-        const double tji = force_scalar(m.kappa, m.mu, m.mvol[q], m.omega, theta[q], m.r[s], e);
+        const double tij = lps_law::force_scalar<2>(m.kappa, m.mu, m.mvol[p], m.omega, theta[p], m.r[s], e);
+        const double tji = lps_law::force_scalar<2>(m.kappa, m.mu, m.mvol[q], m.omega, theta[q], m.r[s], e);
         const double f = hA * (tij + tji) * m.stencil[s].area;
         fx -= f * m.Mx[s];
         fy -= f * m.My[s];
@@ -224,14 +224,14 @@ double node_energy_density(const Model& m, const std::vector<double>& u, std::si
   double theta = 0;
   for (std::size_t s = 0; s < S; ++s)
     if (m.alive[p * S + s] != 0)
-      theta += dilatation_term(m.mvol[p], m.omega, m.r[s], bond_stretch(m, u, p, s) * m.r[s], m.stencil[s].area);
+      theta += lps_law::dilatation_term<2>(m.mvol[p], m.omega, m.r[s], bond_stretch(m, u, p, s) * m.r[s], m.stencil[s].area);
   double dev = 0;
   for (std::size_t s = 0; s < S; ++s) {
     if (m.alive[p * S + s] == 0) continue;
     const double d = bond_stretch(m, u, p, s) * m.r[s] - 0.5 * theta * m.r[s];
     dev += m.omega * d * d * m.stencil[s].area;
   }
-  return energy_density(m.kappa, m.mu, m.mvol[p], theta, dev);
+  return lps_law::energy_density<2>(m.kappa, m.mu, m.mvol[p], theta, dev);
 }
 
 void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row) {

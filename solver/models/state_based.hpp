@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "laws/state_based_law.hpp"
 #include "mesh/grid.hpp"
 #include "mesh/partial_area.hpp"
 #include "linalg/sparse_solver.hpp"
@@ -26,29 +27,9 @@ namespace ccmpd::lps {
 /// 2D plane-stress bulk modulus kappa' = E / (2 (1 - nu)) (Le et al. 2014).
 inline double bulk_modulus_2d(double E, double nu) { return E / (2.0 * (1.0 - nu)); }
 
-/// Shear modulus mu = E / (2 (1 + nu)).
-inline double shear_modulus(double E, double nu) { return E / (2.0 * (1.0 + nu)); }
-
-/// One bond's term of the weighted volume m_i = sum_j omega |xi|^2 A_j (Silling 2010, (4.6)).
-inline double weighted_volume_term(double omega, double r, double area) { return omega * r * r * area; }
-
-/// One bond's term of the 2D dilatation theta_i = (2/m_i) sum_j omega |xi| e A_j.
-inline double dilatation_term(double m, double omega, double r, double e, double area) {
-  return 2.0 / m * omega * r * e * area;
-}
-
-/// Scalar force state of the 2D LPS (plane stress):
-/// t = (2 kappa'/m) omega theta |xi| + (8 mu/m) omega (e - theta |xi| / 2).
-inline double force_scalar(double kappa, double mu, double m, double omega, double theta, double r, double e) {
-  return 2.0 * kappa / m * omega * theta * r + 8.0 * mu / m * omega * (e - 0.5 * theta * r);
-}
-
-/// Strain energy density of the 2D LPS at one node: W = kappa' theta^2 / 2 + (4 mu / m) sum_j
-/// omega (e_j - theta |xi_j| / 2)^2 A_j (t = dW/de, Silling 2010); `dev_sum` is that sum.
-inline double energy_density(double kappa, double mu, double m, double theta, double dev_sum) {
-  return 0.5 * kappa * theta * theta + 4.0 * mu / m * dev_sum;
-}
-
+// The LPS law is laws/state_based_law.hpp (lps_law::force_scalar<2> etc.).
+using lps_law::shear_modulus;
+using lps_law::weighted_volume_term;
 /// Critical stretch of the 2D state-based model from the fracture energy (Madenci & Oterkus 2014,
 /// "Peridynamic Theory and Its Applications", sec. 6 (plane stress): the work to break every bond
 /// that crosses a unit crack length): s0 = sqrt(G0 / ((6/pi mu + 16/(9 pi^2) (kappa' - 2 mu)) delta)).

@@ -180,7 +180,7 @@ double dilatation(const Model& m, const std::vector<double>& u, std::size_t p) {
   double t = 0.0;
   for (std::size_t s = 0; s < S; ++s) {
     if (m.alive[cc * S + s] == 0) continue;
-    t += dilatation_term(mp, m.omega, m.stencil.r[s], bond_stretch(m, u, p, s) * m.stencil.r[s], m.V);
+    t += lps_law::dilatation_term<3>(mp, m.omega, m.stencil.r[s], bond_stretch(m, u, p, s) * m.stencil.r[s], m.V);
   }
   return t;
 }
@@ -320,8 +320,8 @@ std::vector<double> reactions_from_laws(const Model& m, const std::vector<double
         const auto q = static_cast<std::size_t>(m.neighbour(p, s));
         const double r = m.stencil.r[s];
         const double e = bond_stretch(m, u, p, s) * r;
-        const double tij = force_scalar(m.kappa, m.mu, mp, m.omega, theta[p], r, e);
-        const double tji = force_scalar(m.kappa, m.mu, m.weighted_volume(q), m.omega, theta[q], r, e);
+        const double tij = lps_law::force_scalar<3>(m.kappa, m.mu, mp, m.omega, theta[p], r, e);
+        const double tji = lps_law::force_scalar<3>(m.kappa, m.mu, m.weighted_volume(q), m.omega, theta[q], r, e);
         const double fs = m.V * (tij + tji) * m.V;
         for (std::size_t a = 0; a < 3; ++a) f[a] -= fs * m.stencil.M[s][a];
       }
@@ -340,7 +340,7 @@ double node_energy_density(const Model& m, const std::vector<double>& u, std::si
     const double d = bond_stretch(m, u, p, s) * m.stencil.r[s] - theta * m.stencil.r[s] / 3.0;
     dev += m.omega * d * d * m.V;
   }
-  return energy_density(m.kappa, m.mu, m.weighted_volume(p), theta, dev);
+  return lps_law::energy_density<3>(m.kappa, m.mu, m.weighted_volume(p), theta, dev);
 }
 
 CsrMatrix assemble(const Model& m) {

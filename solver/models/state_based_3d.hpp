@@ -19,6 +19,7 @@
 #include <functional>
 #include <vector>
 
+#include "laws/state_based_law.hpp"
 #include "mesh/grid.hpp"
 #include "mesh/mesh3d.hpp"
 #include "linalg/sparse_solver.hpp"
@@ -28,26 +29,9 @@ namespace ccmpd::lps3d {
 /// 3D bulk modulus kappa = E / (3 (1 - 2 nu)).
 inline double bulk_modulus(double E, double nu) { return E / (3.0 * (1.0 - 2.0 * nu)); }
 
-/// Shear modulus mu = E / (2 (1 + nu)).
-inline double shear_modulus(double E, double nu) { return E / (2.0 * (1.0 + nu)); }
-
-/// One bond's term of the weighted volume m_i = sum_j omega |xi|^2 V_j (Silling 2010).
-inline double weighted_volume_term(double omega, double r, double V) { return omega * r * r * V; }
-
-/// One bond's term of the 3D dilatation theta_i = (3/m_i) sum_j omega |xi| e V_j.
-inline double dilatation_term(double m, double omega, double r, double e, double V) { return 3.0 / m * omega * r * e * V; }
-
-/// Scalar force state of the 3D LPS: t = (3 kappa/m) omega theta |xi| + (15 mu/m) omega (e - theta |xi|/3).
-inline double force_scalar(double kappa, double mu, double m, double omega, double theta, double r, double e) {
-  return 3.0 * kappa / m * omega * theta * r + 15.0 * mu / m * omega * (e - theta * r / 3.0);
-}
-
-/// Strain energy density of the 3D LPS at one node: W = kappa theta^2/2 + (15 mu/(2 m)) sum_j
-/// omega (e_j - theta |xi_j|/3)^2 V_j, so that t_j V_j = dW/de_j; `dev_sum` is that sum.
-inline double energy_density(double kappa, double mu, double m, double theta, double dev_sum) {
-  return 0.5 * kappa * theta * theta + 7.5 * mu / m * dev_sum;
-}
-
+// The LPS law is laws/state_based_law.hpp (lps_law::force_scalar<3> etc.).
+using lps_law::shear_modulus;
+using lps_law::weighted_volume_term;
 /// Critical stretch of the 3D state-based (LPS) model from the fracture energy: the work to break
 /// every bond crossing a unit crack area (Madenci & Oterkus 2014, "Peridynamic Theory and Its
 /// Applications", sec. 6.2.1): s0 = sqrt(G0 / ((3 mu + (3/4)^4 (kappa - 5 mu/3)) delta)).

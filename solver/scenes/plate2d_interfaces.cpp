@@ -138,8 +138,8 @@ std::vector<double> out_of_balance_map_state_based(const Model& m, const lps::Mo
       const auto q = static_cast<std::size_t>(sm.neighbour(p, s));
       if (sm.kind[q] != NodeKind::fem) continue;
       const double e = lps::bond_stretch(sm, u, p, s) * sm.r[s];
-      const double tij = lps::force_scalar(sm.kappa, sm.mu, sm.mvol[p], sm.omega, theta[p], sm.r[s], e);
-      const double tji = lps::force_scalar(sm.kappa, sm.mu, sm.mvol[q], sm.omega, theta[q], sm.r[s], e);
+      const double tij = lps_law::force_scalar<2>(sm.kappa, sm.mu, sm.mvol[p], sm.omega, theta[p], sm.r[s], e);
+      const double tji = lps_law::force_scalar<2>(sm.kappa, sm.mu, sm.mvol[q], sm.omega, theta[q], sm.r[s], e);
       const double f = hA * (tij + tji) * sm.stencil[s].area;
       fx -= f * sm.Mx[s];
       fy -= f * sm.My[s];

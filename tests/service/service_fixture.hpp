@@ -8,14 +8,14 @@
 #include <string>
 #include <thread>
 
-#include "clock.hpp"
-#include "h5_result.hpp"
-#include "http.hpp"
-#include "launcher.hpp"
-#include "service.hpp"
-#include "store.hpp"
+#include "store/clock.hpp"
+#include "store/h5_result.hpp"
+#include "http/http.hpp"
+#include "jobs/launcher.hpp"
+#include "studies/service.hpp"
+#include "store/store.hpp"
 #include "test_support.hpp"
-#include "worker.hpp"
+#include "jobs/worker.hpp"
 
 namespace ccmpd::test {
 

@@ -12,17 +12,17 @@
 #include <cstdlib>
 #include <thread>
 
-#include "clock.hpp"
-#include "h5_result.hpp"
-#include "http.hpp"
-#include "launcher.hpp"
-#include "service.hpp"
+#include "store/clock.hpp"
+#include "store/h5_result.hpp"
+#include "http/http.hpp"
+#include "jobs/launcher.hpp"
+#include "studies/service.hpp"
 #include "spec/spec.hpp"
-#include "store.hpp"
-#include "sweep.hpp"
+#include "store/store.hpp"
+#include "studies/sweep.hpp"
 #include "test_support.hpp"
 #include "service_fixture.hpp"
-#include "worker.hpp"
+#include "jobs/worker.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;

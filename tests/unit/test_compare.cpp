@@ -6,11 +6,11 @@
 #include <limits>
 #include <set>
 
-#include "baseline.hpp"
-#include "clock.hpp"
-#include "compare.hpp"
+#include "reports/baseline.hpp"
+#include "store/clock.hpp"
+#include "reports/compare.hpp"
 #include "service/test_support.hpp"
-#include "store.hpp"
+#include "store/store.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;

@@ -3,7 +3,7 @@
 
 #include <filesystem>
 
-#include "h5_result.hpp"
+#include "store/h5_result.hpp"
 #include "service/test_support.hpp"
 
 using namespace ccmpd::server;

@@ -3,7 +3,7 @@
 
 #include <chrono>
 
-#include "launcher.hpp"
+#include "jobs/launcher.hpp"
 
 using namespace ccmpd::server;
 

@@ -3,7 +3,7 @@
 
 #include <cmath>
 
-#include "report.hpp"
+#include "studies/report.hpp"
 
 using namespace ccmpd::server;
 using nlohmann::json;

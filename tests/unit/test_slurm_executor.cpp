@@ -7,11 +7,11 @@
 #include <filesystem>
 #include <functional>
 
-#include "clock.hpp"
-#include "h5_result.hpp"
+#include "store/clock.hpp"
+#include "store/h5_result.hpp"
 #include "service/test_support.hpp"
-#include "slurm_executor.hpp"
-#include "store.hpp"
+#include "jobs/slurm_executor.hpp"
+#include "store/store.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;

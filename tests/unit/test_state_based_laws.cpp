@@ -52,14 +52,14 @@ TEST(StateBasedLaws, ForceScalarIsTheDerivativeOfTheEnergy) {
   const double kappa = 1.3, mu = 0.7, r = 1.5, A = 0.8, w = 1.0;
   const double m = lps::weighted_volume_term(w, r, A);  // the family is this one bond
   auto W = [&](double e) {
-    const double th = lps::dilatation_term(m, w, r, e, A);
+    const double th = lps_law::dilatation_term<2>(m, w, r, e, A);
     const double d = e - 0.5 * th * r;
-    return lps::energy_density(kappa, mu, m, th, w * d * d * A);
+    return lps_law::energy_density<2>(kappa, mu, m, th, w * d * d * A);
   };
   const double e = 0.01, h = 1e-6;
-  const double th = lps::dilatation_term(m, w, r, e, A);
+  const double th = lps_law::dilatation_term<2>(m, w, r, e, A);
   const double dWde = (W(e + h) - W(e - h)) / (2 * h);
-  EXPECT_NEAR(dWde, lps::force_scalar(kappa, mu, m, w, th, r, e) * A, 1e-9);
+  EXPECT_NEAR(dWde, lps_law::force_scalar<2>(kappa, mu, m, w, th, r, e) * A, 1e-9);
 }
 
 TEST(StateBasedLaws, EnergyDensityUnderUniformStrainMatchesPlaneStress) {

@@ -2,10 +2,10 @@
 // cancel, listing with a cursor, and persistence across reopen.
 #include <gtest/gtest.h>
 
-#include "clock.hpp"
-#include "report.hpp"
+#include "store/clock.hpp"
+#include "studies/report.hpp"
 #include "service/test_support.hpp"
-#include "store.hpp"
+#include "store/store.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;

@@ -6,7 +6,7 @@
 #include "service/test_support.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
-#include "sweep.hpp"
+#include "studies/sweep.hpp"
 
 using namespace ccmpd::server;
 using nlohmann::json;

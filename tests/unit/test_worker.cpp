@@ -6,10 +6,10 @@
 #include <fstream>
 #include <functional>
 
-#include "clock.hpp"
+#include "store/clock.hpp"
 #include "service/test_support.hpp"
-#include "store.hpp"
-#include "worker.hpp"
+#include "store/store.hpp"
+#include "jobs/worker.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "core/error.hpp"
-#include "store.hpp"
+#include "store/store.hpp"
 
 namespace ccmpd::server {
 

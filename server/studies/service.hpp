@@ -5,7 +5,7 @@
 #include <string>
 
 #include "core/error.hpp"
-#include "store.hpp"
+#include "store/store.hpp"
 
 namespace ccmpd::server {
 

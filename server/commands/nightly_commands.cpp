@@ -1,4 +1,4 @@
-#include "nightly_commands.hpp"
+#include "commands/nightly_commands.hpp"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -15,17 +15,17 @@
 #include <sstream>
 #include <thread>
 
-#include "baseline.hpp"
+#include "reports/baseline.hpp"
 #include "core/atomic_file.hpp"
-#include "compare.hpp"
-#include "h5_result.hpp"
-#include "launcher.hpp"
-#include "report.hpp"
-#include "service.hpp"
-#include "slurm_executor.hpp"
-#include "store.hpp"
-#include "text_file.hpp"
-#include "worker.hpp"
+#include "reports/compare.hpp"
+#include "store/h5_result.hpp"
+#include "jobs/launcher.hpp"
+#include "studies/report.hpp"
+#include "studies/service.hpp"
+#include "jobs/slurm_executor.hpp"
+#include "store/store.hpp"
+#include "store/text_file.hpp"
+#include "jobs/worker.hpp"
 
 namespace ccmpd::server {
 

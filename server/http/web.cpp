@@ -1,4 +1,4 @@
-#include "web.hpp"
+#include "http/web.hpp"
 
 #include <httplib.h>
 
@@ -8,13 +8,13 @@
 #include <map>
 #include <string>
 
-#include "h5_result.hpp"
-#include "http.hpp"
-#include "report.hpp"
-#include "service.hpp"
-#include "store.hpp"
-#include "sweep.hpp"
-#include "web_embedded.hpp"
+#include "store/h5_result.hpp"
+#include "http/http.hpp"
+#include "studies/report.hpp"
+#include "studies/service.hpp"
+#include "store/store.hpp"
+#include "studies/sweep.hpp"
+#include "http/web_embedded.hpp"
 
 namespace ccmpd::server {
 

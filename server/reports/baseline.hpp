@@ -13,9 +13,9 @@
 #include <string>
 #include <vector>
 
-#include "clock.hpp"
+#include "store/clock.hpp"
 #include "core/error.hpp"
-#include "store.hpp"
+#include "store/store.hpp"
 
 struct sqlite3;
 

@@ -1,4 +1,4 @@
-#include "launcher.hpp"
+#include "jobs/launcher.hpp"
 
 #include <fcntl.h>
 #include <poll.h>

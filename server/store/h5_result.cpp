@@ -1,4 +1,4 @@
-#include "h5_result.hpp"
+#include "store/h5_result.hpp"
 
 #include <hdf5.h>
 

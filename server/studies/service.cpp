@@ -1,4 +1,4 @@
-#include "service.hpp"
+#include "studies/service.hpp"
 
 #include <fcntl.h>
 #include <sys/file.h>
@@ -9,7 +9,7 @@
 #include <filesystem>
 #include <set>
 
-#include "sweep.hpp"
+#include "studies/sweep.hpp"
 
 namespace ccmpd::server {
 

@@ -1,4 +1,4 @@
-#include "report.hpp"
+#include "studies/report.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -7,7 +7,7 @@
 #include <set>
 #include <sstream>
 
-#include "sweep.hpp"
+#include "studies/sweep.hpp"
 
 namespace ccmpd::server {
 

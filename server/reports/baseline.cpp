@@ -1,4 +1,4 @@
-#include "baseline.hpp"
+#include "reports/baseline.hpp"
 
 #include <sqlite3.h>
 
@@ -8,10 +8,10 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "compare.hpp"
-#include "sqlite_statement.hpp"
-#include "report.hpp"
-#include "service.hpp"
+#include "reports/compare.hpp"
+#include "store/sqlite_statement.hpp"
+#include "studies/report.hpp"
+#include "studies/service.hpp"
 
 namespace ccmpd::server {
 

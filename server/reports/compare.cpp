@@ -1,4 +1,4 @@
-#include "compare.hpp"
+#include "reports/compare.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -7,8 +7,8 @@
 #include <sstream>
 
 #include "core/json_pointer.hpp"
-#include "report.hpp"
-#include "sweep.hpp"
+#include "studies/report.hpp"
+#include "studies/sweep.hpp"
 
 namespace ccmpd::server {
 

@@ -1,14 +1,14 @@
-#include "compare_routes.hpp"
+#include "http/compare_routes.hpp"
 
 #include <httplib.h>
 
 #include <memory>
 #include <mutex>
 
-#include "baseline.hpp"
-#include "compare.hpp"
-#include "http.hpp"
-#include "service.hpp"
+#include "reports/baseline.hpp"
+#include "reports/compare.hpp"
+#include "http/http.hpp"
+#include "studies/service.hpp"
 
 namespace ccmpd::server {
 

@@ -18,7 +18,7 @@
 #include <string_view>
 #include <vector>
 
-#include "clock.hpp"
+#include "store/clock.hpp"
 #include "core/error.hpp"
 
 struct sqlite3;

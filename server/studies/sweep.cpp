@@ -1,4 +1,4 @@
-#include "sweep.hpp"
+#include "studies/sweep.hpp"
 
 #include <set>
 #include <utility>

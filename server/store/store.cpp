@@ -1,11 +1,11 @@
-#include "store.hpp"
+#include "store/store.hpp"
 
 #include <sqlite3.h>
 
 #include <stdexcept>
 #include <utility>
 
-#include "sqlite_statement.hpp"
+#include "store/sqlite_statement.hpp"
 
 namespace ccmpd::server {
 

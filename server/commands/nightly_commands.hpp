@@ -3,7 +3,7 @@
 // registered into the CLI by cli/main.cpp. See docs/nightly.md.
 #include <memory>
 
-#include "commands.hpp"
+#include "commands/commands.hpp"
 
 namespace ccmpd::server {
 

@@ -11,10 +11,10 @@
 #include <thread>
 #include <vector>
 
-#include "clock.hpp"
-#include "h5_result.hpp"
-#include "launcher.hpp"
-#include "store.hpp"
+#include "store/clock.hpp"
+#include "store/h5_result.hpp"
+#include "jobs/launcher.hpp"
+#include "store/store.hpp"
 
 namespace ccmpd::server {
 

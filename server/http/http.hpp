@@ -11,7 +11,7 @@
 #include <memory>
 #include <string>
 
-#include "store.hpp"
+#include "store/store.hpp"
 
 namespace httplib {
 struct Request;

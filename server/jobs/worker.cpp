@@ -1,4 +1,4 @@
-#include "worker.hpp"
+#include "jobs/worker.hpp"
 
 #include <unistd.h>
 
@@ -10,7 +10,7 @@
 
 #include "core/atomic_file.hpp"
 #include "spec/spec.hpp"
-#include "text_file.hpp"
+#include "store/text_file.hpp"
 
 namespace ccmpd::server {
 

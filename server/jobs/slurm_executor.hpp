@@ -19,10 +19,10 @@
 #include <thread>
 #include <vector>
 
-#include "clock.hpp"
+#include "store/clock.hpp"
 #include "core/error.hpp"
-#include "launcher.hpp"
-#include "store.hpp"
+#include "jobs/launcher.hpp"
+#include "store/store.hpp"
 
 namespace CLI {
 class App;

@@ -16,12 +16,12 @@ foreach(f IN LISTS CCMPD_EXAMPLE_FILES)
 endforeach()
 add_custom_command(OUTPUT ${_web_out}
   COMMAND ${CMAKE_COMMAND} -DROOT=${CMAKE_SOURCE_DIR}/web-static "-DFILES=${CCMPD_WEB_FILES}" -DNAME=web_files
-          -DOUT=${_web_out} -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_files.cmake
-  DEPENDS ${_web_deps} ${CMAKE_CURRENT_SOURCE_DIR}/embed_files.cmake
+          -DOUT=${_web_out} -P ${CMAKE_CURRENT_SOURCE_DIR}/http/embed_files.cmake
+  DEPENDS ${_web_deps} ${CMAKE_CURRENT_SOURCE_DIR}/http/embed_files.cmake
   COMMENT "Embedding web-static/" VERBATIM)
 add_custom_command(OUTPUT ${_examples_out}
   COMMAND ${CMAKE_COMMAND} -DROOT=${CMAKE_SOURCE_DIR} "-DFILES=${CCMPD_EXAMPLE_FILES}" -DNAME=example_files
-          -DOUT=${_examples_out} -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_files.cmake
-  DEPENDS ${_example_deps} ${CMAKE_CURRENT_SOURCE_DIR}/embed_files.cmake
+          -DOUT=${_examples_out} -P ${CMAKE_CURRENT_SOURCE_DIR}/http/embed_files.cmake
+  DEPENDS ${_example_deps} ${CMAKE_CURRENT_SOURCE_DIR}/http/embed_files.cmake
   COMMENT "Embedding the examples of jobs/" VERBATIM)
-target_sources(ccmpd_server PRIVATE web.cpp ${_web_out} ${_examples_out})
+target_sources(ccmpd_http PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/http/web.cpp ${_web_out} ${_examples_out})

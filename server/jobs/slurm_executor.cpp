@@ -1,4 +1,4 @@
-#include "slurm_executor.hpp"
+#include "jobs/slurm_executor.hpp"
 
 #include <CLI/CLI.hpp>
 #include <unistd.h>
@@ -11,11 +11,11 @@
 #include <utility>
 
 #include "core/atomic_file.hpp"
-#include "h5_result.hpp"
-#include "report.hpp"
+#include "store/h5_result.hpp"
+#include "studies/report.hpp"
 #include "spec/spec.hpp"
-#include "text_file.hpp"
-#include "worker.hpp"
+#include "store/text_file.hpp"
+#include "jobs/worker.hpp"
 
 namespace ccmpd::server {
 

@@ -1,4 +1,4 @@
-#include "commands.hpp"
+#include "commands/commands.hpp"
 
 #include <CLI/CLI.hpp>
 #include <signal.h>
@@ -11,18 +11,18 @@
 #include <sstream>
 #include <thread>
 
-#include "clock.hpp"
+#include "store/clock.hpp"
 #include "core/atomic_file.hpp"
-#include "h5_result.hpp"
-#include "http.hpp"
-#include "launcher.hpp"
-#include "report.hpp"
-#include "service.hpp"
-#include "slurm_executor.hpp"
+#include "store/h5_result.hpp"
+#include "http/http.hpp"
+#include "jobs/launcher.hpp"
+#include "studies/report.hpp"
+#include "studies/service.hpp"
+#include "jobs/slurm_executor.hpp"
 #include "spec/spec.hpp"
-#include "store.hpp"
-#include "text_file.hpp"
-#include "worker.hpp"
+#include "store/store.hpp"
+#include "store/text_file.hpp"
+#include "jobs/worker.hpp"
 
 namespace ccmpd::server {
 

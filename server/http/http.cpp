@@ -1,4 +1,4 @@
-#include "http.hpp"
+#include "http/http.hpp"
 
 #include <httplib.h>
 #include <openssl/crypto.h>
@@ -9,14 +9,14 @@
 #include <regex>
 #include <sstream>
 
-#include "compare_routes.hpp"
-#include "report.hpp"
+#include "http/compare_routes.hpp"
+#include "studies/report.hpp"
 #include "server_generated.hpp"
-#include "service.hpp"
+#include "studies/service.hpp"
 #include "spec/spec.hpp"
-#include "sweep.hpp"
-#include "text_file.hpp"
-#include "web.hpp"
+#include "studies/sweep.hpp"
+#include "store/text_file.hpp"
+#include "http/web.hpp"
 
 namespace ccmpd::server {
 
