@@ -16,7 +16,7 @@ add_executable(ccmpd_tests
   verification/test_plate2d_patch.cpp
   regression/test_plate2d_tables.cpp
 )
-# Issue 7: Hex8, 3D state-based PD, brokenshire.
+# Hex8, 3D state-based PD, brokenshire.
 target_sources(ccmpd_tests PRIVATE unit/test_hex8.cpp verification/test_state_based_3d.cpp regression/test_brokenshire.cpp
   verification/test_brokenshire_small.cpp unit/test_pddo_3d.cpp)
 target_link_libraries(ccmpd_tests PRIVATE ccmpd_solver ccmpd_cli_output GTest::gtest_main)
@@ -28,7 +28,7 @@ gtest_discover_tests(ccmpd_tests DISCOVERY_TIMEOUT 60)
 add_test(NAME cli_jobs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/run_jobs.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME cli_bad_specs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_specs.sh $<TARGET_FILE:ccmpd> ${CMAKE_CURRENT_SOURCE_DIR}/specs/bad)
 
-# Study service (issue 5): unit tests of the store, sweeps, reports, workers, launcher and HDF5
+# Study service: unit tests of the store, sweeps, reports, workers, launcher and HDF5
 # files; HTTP integration tests on an ephemeral 127.0.0.1 port; the durability and README scripts.
 add_executable(ccmpd_service_tests
   unit/test_store.cpp
@@ -49,7 +49,7 @@ add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/se
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
 
-# Issue 8: comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
+# Comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
 # integration script (a one-node cluster on localhost; skipped, exit 77, only where Slurm cannot start).
 add_executable(ccmpd_nightly_tests unit/test_compare.cpp unit/test_slurm_executor.cpp)
 target_link_libraries(ccmpd_nightly_tests PRIVATE ccmpd_server ccmpd_solver GTest::gtest_main)
@@ -61,14 +61,14 @@ add_test(NAME slurm_executor_integration COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR
 set_tests_properties(nightly_compare_cli slurm_executor_integration PROPERTIES TIMEOUT 600)
 set_tests_properties(slurm_executor_integration PROPERTIES SKIP_RETURN_CODE 77)
 
-# Dashboard (issue 6): its endpoints and the embedded files (C++), then web-static/ in headless
+# Dashboard: its endpoints and the embedded files (C++), then web-static/ in headless
 # chromium driven by playwright-core (tests/web/run.sh; 77 = skipped without chromium or node).
 target_sources(ccmpd_service_tests PRIVATE service/test_web.cpp)
 add_test(NAME web_dashboard COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/web/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR}
   ${CMAKE_CURRENT_BINARY_DIR}/web-screenshots)
 set_tests_properties(web_dashboard PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 
-# Issue 9: stiff and extreme cases (jobs/stability/), invariances, the resource guard, the numerics
+# Stiff and extreme cases (jobs/stability/), invariances, the resource guard, the numerics
 # block; the CLI resource guard per scene (exit 3); >= 1000 generated malformed specs through the
 # CLI and the HTTP API (tests/hostile/, about 1-2 minutes).
 add_executable(ccmpd_stability_tests stability/test_stability.cpp)
