@@ -2,7 +2,10 @@
 // Helpers shared by the test tiers: load a spec from jobs/, run it, read numbers back.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
+#include <initializer_list>
 #include <sstream>
 #include <string>
 
@@ -51,7 +54,31 @@ inline double round_sig(double v, int digits) {
   return std::stod(s.str());
 }
 
+/// Two runs of a crack scene that must take the same load path (e.g. two fracture.update
+/// strategies): the same number of steps, the same broken bonds and PD nodes of both typings at
+/// every step, and each history key in `keys` equal to `rel` (relative). Returns the largest
+/// relative difference of those keys.
+inline double expect_same_load_path(const Result& a, const Result& b, std::initializer_list<const char*> keys, double rel) {
+  EXPECT_EQ(a.history.size(), b.history.size());
+  if (a.history.size() != b.history.size()) return 1.0;
+  double worst = 0.0;
+  for (std::size_t k = 0; k < a.history.size(); ++k) {
+    const auto &x = a.history[k], &y = b.history[k];
+    for (const char* count : {"broken_bonds", "pd_nodes", "pd_nodes_scheme2"}) {
+      EXPECT_EQ(x[count], y[count]) << count << " at step " << k + 1;
+      if (x[count] != y[count]) return 1.0;  // another load path: the rest compares nothing
+    }
+    for (const char* key : keys) {
+      const double u = x[key].get<double>(), v = y[key].get<double>();
+      EXPECT_NEAR(u, v, rel * std::fabs(v)) << key << " at step " << k + 1;
+      if (v != 0.0) worst = std::max(worst, std::fabs(u - v) / std::fabs(v));
+    }
+  }
+  return worst;
+}
+
 }  // namespace ccmpd::testing
+
 
 /// Asserts that `actual` prints as `printed` to the paper's number of significant digits.
 #define EXPECT_PRINTS_AS(actual, printed, digits) \

@@ -235,19 +235,7 @@ TEST(BrokenshireCoarseUpdate, WoodburyMatchesRefactorization) {
     return run_or_fail(parse_or_fail(doc));
   };
   const Result w = with("woodbury"), f = with("refactorize");
-  ASSERT_EQ(w.history.size(), f.history.size());
-  double worst = 0.0;
-  for (std::size_t k = 0; k < w.history.size(); ++k) {
-    const auto &a = w.history[k], &b = f.history[k];
-    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
-    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << "step " << k + 1;
-    ASSERT_EQ(a["pd_nodes_scheme2"], b["pd_nodes_scheme2"]) << "step " << k + 1;
-    for (const char* key : {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}) {
-      const double x = a[key].get<double>(), y = b[key].get<double>();
-      EXPECT_NEAR(x, y, 1e-10 * std::fabs(y)) << key << " at step " << k + 1;
-      if (y != 0.0) worst = std::max(worst, std::fabs(x - y) / std::fabs(y));
-    }
-  }
+  const double worst = ccmpd::testing::expect_same_load_path(w, f, {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}, 1e-10);
   const auto &sw = w.extra["solver"], &sf = f.extra["solver"];
   EXPECT_GT(sw["woodbury_solves"].get<int>(), 0);
   EXPECT_LT(sw["factorizations"].get<int>(), sf["factorizations"].get<int>());

@@ -432,18 +432,8 @@ TEST(BrokenshireSolver, WoodburyUpdateMatchesRefactorization) {
   EXPECT_GT(sw["woodbury_solves"].get<int>(), 2);
   EXPECT_EQ(sf["woodbury_solves"].get<int>(), 0);
   EXPECT_LT(sw["factorizations"].get<int>(), sf["factorizations"].get<int>());
-  ASSERT_EQ(w.history.size(), f.history.size());
   ASSERT_GT(f.extra["broken_bonds"].get<long long>(), 0);
-  for (std::size_t k = 0; k < w.history.size(); ++k) {
-    const auto &a = w.history[k], &b = f.history[k];
-    ASSERT_EQ(a["broken_bonds"], b["broken_bonds"]) << "step " << k + 1;
-    ASSERT_EQ(a["pd_nodes"], b["pd_nodes"]) << "step " << k + 1;
-    ASSERT_EQ(a["pd_nodes_scheme2"], b["pd_nodes_scheme2"]) << "step " << k + 1;
-    for (const char* key : {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}) {
-      const double x = a[key].get<double>(), y = b[key].get<double>();
-      EXPECT_NEAR(x, y, 1e-10 * std::fabs(y)) << key << " at step " << k + 1;
-    }
-  }
+  ccmpd::testing::expect_same_load_path(w, f, {"F_A", "F_B", "F_C", "F_D", "F_A_scheme2"}, 1e-10);
   double dF = 0.0, Fmax = 0.0;
   for (std::size_t k = 0; k < f.reactions.size(); ++k) {
     Fmax = std::max(Fmax, std::fabs(f.reactions[k]));
