@@ -58,6 +58,8 @@ Outcome<Spec> parse_spec(const nlohmann::json& doc, const SceneRegistry& scenes)
 
 /// Parses JSON text without throwing. A syntax error, or a number that overflows a double (1e999),
 /// is one error naming the JSON Pointer of the value where parsing stopped ("" at the top level).
+/// A document nested deeper than 64 arrays/objects is refused before parsing, naming the pointer
+/// of the container at depth 64 (no request or spec file can exhaust the stack).
 Outcome<nlohmann::json> parse_json_text(const std::string& text);
 
 /// Parses text first (a JSON error is reported as parse_json_text does).
