@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -10,6 +11,7 @@
 #include "scenes/brokenshire.hpp"
 #include "commands/commands.hpp"
 #include "commands/nightly_commands.hpp"
+#include "fracture/system_solver.hpp"
 #include "output.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
@@ -73,11 +75,52 @@ int cmd_validate(const std::string& path) {
   return exit_ok;
 }
 
+/// The rank and size mpirun gave this process (OpenMPI, or any PMI launcher), before MPI starts.
+int launcher_value(const char* const* names, int fallback) {
+  for (const char* const* n = names; *n != nullptr; ++n)
+    if (const char* v = std::getenv(*n); v != nullptr && *v != '\0') return std::atoi(v);
+  return fallback;
+}
+int launched_ranks() {
+  static const char* const names[] = {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE", nullptr};
+  return launcher_value(names, 1);
+}
+int launched_rank() {
+  static const char* const names[] = {"OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", nullptr};
+  return launcher_value(names, 0);
+}
+
+/// Ends PETSc and MPI when a distributed run leaves cmd_run, whichever way.
+struct PetscFinalizer {
+  bool active = false;
+  ~PetscFinalizer() {
+    if (active) fracture::finalize_petsc();
+  }
+};
+
 int cmd_run(const std::string& path, const std::string& out_dir, bool quiet) {
+  const int ranks = launched_ranks();
+  const bool rank0 = launched_rank() == 0;
   auto spec = load_spec(path);
-  if (!spec) return report_errors(spec.errors(), "invalid spec " + path);
-  StderrProgress progress(quiet);
+  if (!spec) return rank0 ? report_errors(spec.errors(), "invalid spec " + path) : exit_code(spec.errors().front().kind);
+  const bool petsc = spec->doc.contains("solver") && spec->doc["solver"].value("type", std::string()) == "petsc";
+  if (ranks > 1 && !petsc) {
+    // Every rank would run the whole serial job and write the same files.
+    if (rank0)
+      std::fprintf(stderr, "ccmpd: invalid spec %s: /solver/type: %d MPI ranks need solver.type \"petsc\" (the other backends run on one process)\n",
+                   path.c_str(), ranks);
+    return exit_code(ErrorKind::invalid_spec);
+  }
+  PetscFinalizer finalizer;
+  int rank = 0;
+  if (petsc) {
+    rank = fracture::init_petsc().rank;
+    finalizer.active = true;
+  }
+  // The driver is replicated on every rank: rank 0 speaks and writes, the others only compute.
+  StderrProgress progress(quiet || rank != 0);
   auto result = run(*spec, progress);
+  if (rank != 0) return result ? exit_ok : exit_code(result.errors().front().kind);
   if (!result) return report_errors(result.errors(), "run failed");
   for (const auto& w : result->warnings) std::fprintf(stderr, "ccmpd: warning: %s\n", w.c_str());
   if (!out_dir.empty()) {
@@ -100,7 +143,7 @@ int main(int argc, char** argv) {
 
   std::string spec_path, out_dir;
   bool quiet = false;
-  auto* run_cmd = app.add_subcommand("run", "Run one spec; prints the result JSON on stdout, progress on stderr");
+  auto* run_cmd = app.add_subcommand("run", "Run one spec; prints the result JSON on stdout, progress on stderr (mpirun -n N ccmpd run SPEC distributes a solver.type \"petsc\" run over N ranks; rank 0 prints and writes)");
   run_cmd->add_option("spec", spec_path, "spec file (JSON)")->required();
   run_cmd->add_option("--out", out_dir, "also write result.json, spec.resolved.json and reactions.csv into DIR");
   run_cmd->add_flag("-q,--quiet", quiet, "no progress lines");

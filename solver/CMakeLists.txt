@@ -43,8 +43,12 @@ add_library(ccmpd_io STATIC io/hdf5_output.cpp)
 target_include_directories(ccmpd_io PRIVATE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES})
 
-add_library(ccmpd_fracture STATIC fracture/params.cpp fracture/reduced_solver.cpp)
-target_link_libraries(ccmpd_fracture PUBLIC ccmpd_models ccmpd_spec)
+# PETSc 3.18 (Debian petsc-dev: OpenMPI, hypre, MUMPS, 32-bit indices) for solver.type "petsc".
+# Only petsc_backend.cpp sees PETSc and MPI; the rest of the engine sees system_solver.hpp.
+find_package(MPI REQUIRED COMPONENTS C)
+pkg_check_modules(PETSC REQUIRED IMPORTED_TARGET PETSc>=3.18)
+add_library(ccmpd_fracture STATIC fracture/params.cpp fracture/reduced_solver.cpp fracture/petsc_backend.cpp)
+target_link_libraries(ccmpd_fracture PUBLIC ccmpd_models ccmpd_spec PRIVATE PkgConfig::PETSC MPI::MPI_C)
 
 add_library(ccmpd_scenes STATIC
   scenes/bar1d.cpp

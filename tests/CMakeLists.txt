@@ -24,6 +24,15 @@ target_compile_definitions(ccmpd_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_
 target_include_directories(ccmpd_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(ccmpd_tests DISCOVERY_TIMEOUT 60)
 
+# solver.type "petsc": against the direct solver on one rank in-process (own main: PETSc and MPI
+# end once), and under mpirun on 1, 2 and 4 ranks.
+add_executable(ccmpd_petsc_tests verification/test_petsc_backend.cpp)
+target_link_libraries(ccmpd_petsc_tests PRIVATE ccmpd_solver GTest::gtest)
+target_compile_definitions(ccmpd_petsc_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+target_include_directories(ccmpd_petsc_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+gtest_discover_tests(ccmpd_petsc_tests DISCOVERY_TIMEOUT 60)
+add_test(NAME petsc_ranks COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/petsc_ranks.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+
 # Command-line tests: every spec in jobs/ runs, every bad spec exits 2 naming its pointer.
 add_test(NAME cli_jobs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/run_jobs.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME cli_bad_specs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_specs.sh $<TARGET_FILE:ccmpd> ${CMAKE_CURRENT_SOURCE_DIR}/specs/bad)

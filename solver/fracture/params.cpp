@@ -19,9 +19,11 @@ UpdateMode update_mode(const std::string& s, UpdateMode fallback) {
   return fallback;
 }
 
-bool iterative(const json& solver) {
+SolverType solver_type(const json& solver) {
   const std::string t = solver.value("type", std::string("direct"));
-  return t == "iterative" || t == "bicgstab";
+  if (t == "iterative" || t == "bicgstab") return SolverType::iterative;
+  if (t == "petsc") return SolverType::petsc;
+  return SolverType::direct;
 }
 
 }  // namespace
@@ -46,7 +48,12 @@ void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Param
   s.lu_residual_tol = defaults.lu_residual_tol;
   s.metis = defaults.metis;
   const json& so = object_or_empty(d, "solver");
-  s.type = iterative(so) ? SolverType::iterative : SolverType::direct;
+  s.type = solver_type(so);
+  // PETSc re-solves a changed K with its reused preconditioner: there is no LU to update.
+  if (s.type == SolverType::petsc && !fr.contains("update")) s.update = UpdateMode::refactorize;
+  s.petsc_options = so.value("petsc_options", std::string());
+  s.dirichlet_scale = so.value("dirichlet_scale", std::string("diagonal")) == "one" ? DirichletScale::one : DirichletScale::diagonal;
+  s.rebuild_factor = so.value("rebuild_factor", 3.0);
   s.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
   s.tolerance = so.value("tolerance", 1e-10);
   s.max_iterations = static_cast<int>(so.value("max_iterations", 5000.0));
@@ -60,10 +67,16 @@ std::vector<Error> check_params(const json& d, const Params& p, const char* scen
   if (!has_G0 && !fr.contains("s0"))
     errors.push_back({"/material/G0", std::string(scene) + " needs the fracture energy G0 (or fracture.s0)"});
   // Row updates and GMRES work on an LU factorization, which the iterative backend does not have.
-  if (p.solver.type == SolverType::iterative && fr.contains("update") && fr["update"] != "refactorize")
+  if (p.solver.type != SolverType::direct && fr.contains("update") && fr["update"] != "refactorize")
     errors.push_back({"/fracture/update", "\"" + fr["update"].get<std::string>() +
-                                              "\" updates an LU factorization: it needs solver.type \"direct\" (the iterative solver "
-                                              "warm-starts every solve instead; use \"refactorize\" or leave fracture.update out)"});
+                                              "\" updates an LU factorization: it needs solver.type \"direct\" (the " +
+                                              (p.solver.type == SolverType::petsc ? "PETSc backend reuses its preconditioner"
+                                                                                  : "iterative solver warm-starts every solve") +
+                                              " instead; use \"refactorize\" or leave fracture.update out)"});
+  const json& so = object_or_empty(d, "solver");
+  if (p.solver.type != SolverType::petsc)
+    for (const char* key : {"petsc_options", "dirichlet_scale", "rebuild_factor"})
+      if (so.contains(key)) errors.push_back({std::string("/solver/") + key, "applies to solver.type \"petsc\" only"});
   if (p.steps < 1) errors.push_back({"/loading/steps", "must be at least 1"});
   if ((has_G0 || fr.contains("s0")) && !(p.s0 > 0.0)) errors.push_back({"/fracture/s0", "the critical stretch must be positive"});
   return errors;

@@ -3,6 +3,7 @@
 // `solver`, `snapshots`), shared by the 2D and 3D crack scenes; each scene gives its defaults.
 #include <nlohmann/json.hpp>
 
+#include <string>
 #include <vector>
 
 #include "core/error.hpp"
@@ -15,15 +16,22 @@ namespace ccmpd::fracture {
 enum class UpdateMode { woodbury, gmres, refactorize };
 const char* update_mode_name(UpdateMode m);
 
-/// solver.type: UMFPACK LU ("direct") or preconditioned BiCGSTAB ("iterative", also "bicgstab").
-enum class SolverType { direct, iterative };
+/// solver.type: UMFPACK LU ("direct"), preconditioned BiCGSTAB ("iterative", also "bicgstab"), or
+/// PETSc KSP on the whole system with its rows distributed over the MPI ranks ("petsc").
+enum class SolverType { direct, iterative, petsc };
+/// petsc: the prescribed dofs stay in the system as rows s u_i = s v_i, with s the row's own
+/// diagonal K_ii ("diagonal", the stiffness' magnitude) or 1 ("one").
+enum class DirichletScale { diagonal, one };
 enum class Preconditioner { jacobi, ilut };
 
 struct SolverParams {
   SolverType type = SolverType::direct;
   Preconditioner preconditioner = Preconditioner::jacobi;
-  double tolerance = 1e-10;          // iterative: relative residual
-  int max_iterations = 5000;         // iterative
+  double tolerance = 1e-10;          // iterative, petsc: true relative residual ||b - K u|| / ||b||
+  int max_iterations = 5000;         // iterative, petsc
+  std::string petsc_options;         // petsc: a PETSc options string (solver.petsc_options)
+  DirichletScale dirichlet_scale = DirichletScale::diagonal;  // petsc
+  double rebuild_factor = 3.0;       // petsc: rebuild the reused preconditioner past this * the cold iterations
   UpdateMode update = UpdateMode::woodbury;
   int update_rank = 600;             // woodbury: most rows changed since the last factorization
   int update_new_rows = 0;           // woodbury: most rows one change may add (0: update_rank / 2)

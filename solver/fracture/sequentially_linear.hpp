@@ -111,8 +111,9 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   double check_s = 0, post_s = 0;
   Critical crit, seed_crit;
   std::size_t next_snapshot = 0;
-  const bool iterative = P.solver.type == SolverType::iterative;
-  const std::string solver_word = iterative ? "BiCGSTAB" : "UMFPACK";
+  const bool iterative = P.solver.type != SolverType::direct;  // BiCGSTAB or PETSc: iterations per solve
+  const bool petsc = P.solver.type == SolverType::petsc;
+  const std::string solver_word = petsc ? "PETSc" : iterative ? "BiCGSTAB" : "UMFPACK";
   auto step_text = [&](int step) { return "step " + std::to_string(step) + "/" + std::to_string(P.steps); };
 
   for (int step = 1; step <= P.steps && !stopped; ++step) {
@@ -246,7 +247,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   r.extra["family_size"] = model.S();
   r.extra["seed_nodes"] = scene.seed_zone.size();
   r.extra["solver"] = {{"name", s1.backend_name()},
-                       {"type", iterative ? "iterative" : "direct"},
+                       {"type", petsc ? "petsc" : iterative ? "iterative" : "direct"},
                        {"update", update_mode_name(P.solver.update)},
                        {"blas", iterative ? std::string("(not used)") : blas_in_use()},
                        {"solves", cnt.solves},
@@ -268,6 +269,10 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
                        {"dofs", dim * n},
                        {"free_dofs", s1.free_dofs()},
                        {"nnz_last", s1.nnz()}};
+  if (petsc) {
+    r.extra["numerics"] = s1.system_numerics();
+    if (P.scheme2) r.extra["numerics"]["scheme2"] = s2.system_numerics();  // the post-processing typing's own KSP
+  }
   if (!iterative)
     r.extra["numerics"] = solve_numerics(cnt.min_rcond, cnt.worst_residual, cnt.refinements, cnt.max_refinements, P.solver.lu_residual_tol,
                                          kMinRcond);

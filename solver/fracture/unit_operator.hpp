@@ -6,7 +6,9 @@
 // recomputed from the laws (assemble_row), and their differences to K0 enter a Woodbury update of
 // the base LU until their number exceeds fracture.update_rank, when K is assembled and factorized
 // again. Otherwise every change assembles K and hands K_ff to the backend (which may try GMRES on
-// its last LU first).
+// its last LU first). With solver.type "petsc" each rank assembles only the rows of the nodes it
+// owns and hands them to the distributed backend (system_solver.hpp), which solves the whole
+// system; u and F = K u are gathered on every rank.
 //
 // Model: lps::Model (2D) or lps3d::Model (3D), with dim, nodes(), S(), kind, alive, bond_row(p),
 // neighbour(p, s), and found by argument-dependent lookup assemble(m) and assemble_row(m, p, blocks).
@@ -19,6 +21,7 @@
 #include "linalg/constraints.hpp"
 #include "core/elapsed.hpp"
 #include "fracture/reduced_solver.hpp"
+#include "fracture/system_solver.hpp"
 #include "linalg/woodbury.hpp"
 
 namespace ccmpd::fracture {
@@ -28,22 +31,34 @@ class UnitOperator {
  public:
   static constexpr std::size_t dim = Model::dim;
 
-  UnitOperator(const SolverParams& p, Progress& progress) : P_(p), backend_(make_reduced_solver(p, progress)) {}
+  UnitOperator(const SolverParams& p, Progress& progress) : P_(p) {
+    if (p.type == SolverType::petsc) system_ = make_system_solver(p, static_cast<int>(dim), progress);
+    else backend_ = make_reduced_solver(p, progress);
+  }
 
   std::optional<std::vector<Error>> solve(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
 
   /// The other typing's solution as the warm start of an iterative backend.
-  void warm_start_from(const UnitOperator& other) { u_free_ = other.u_free_; }
+  void warm_start_from(const UnitOperator& other) {
+    u_free_ = other.u_free_;
+    if (system_) u = other.u;
+  }
 
   std::vector<double> u, F;
   LastSolve last;
-  long long nnz() const { return K0_.nonZeros(); }
-  std::size_t free_dofs() const { return sys_.free_dofs.size(); }
-  std::string backend_name() const { return backend_->name(); }
+  long long nnz() const { return system_ ? nnz_ : K0_.nonZeros(); }
+  std::size_t free_dofs() const { return system_ ? free_dofs_ : sys_.free_dofs.size(); }
+  std::string backend_name() const { return system_ ? system_->name() : backend_->name(); }
+  /// The distributed backend's numerics block (null for the others).
+  nlohmann::json system_numerics() const { return system_ ? system_->numerics() : nlohmann::json(nullptr); }
 
  private:
   const SolverParams& P_;
   std::unique_ptr<ReducedSolver> backend_;
+  std::unique_ptr<SystemSolver> system_;
+  OwnedRows rows_;                                    // system_: this rank's rows of K
+  long long nnz_ = 0;
+  std::size_t free_dofs_ = 0;
   CsrMatrix K0_;
   ConstrainedSystem sys_;
   std::unique_ptr<WoodburyRowUpdate> upd_;
@@ -56,7 +71,89 @@ class UnitOperator {
                                                        SolveCounters& c);
   bool update_rows(const Model& model, SolveCounters& c);  // false: refactorize (rank or new-row budget spent)
   void finish(const std::vector<double>& x, std::size_t ndofs);
+  std::optional<std::vector<Error>> solve_system(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
 };
+
+/// The rows of nodes [p0, p1) of K as CSR (two passes over assemble_row: count, then fill).
+template <class Model, class Block>
+void assemble_owned_rows(const Model& m, std::size_t p0, std::size_t p1, OwnedRows& out) {
+  constexpr std::size_t dim = Model::dim;
+  const std::size_t n = p1 - p0;
+  std::vector<long long> count(n, 0);
+#pragma omp parallel
+  {
+    std::vector<Block> row;
+#pragma omp for schedule(dynamic, 256)
+    for (long long i = 0; i < static_cast<long long>(n); ++i) {
+      assemble_row(m, p0 + static_cast<std::size_t>(i), row);
+      count[static_cast<std::size_t>(i)] = static_cast<long long>(row.size());
+    }
+  }
+  std::vector<long long> start(n + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) start[i + 1] = start[i] + static_cast<long long>(dim * dim) * count[i];
+  out.first_dof = dim * p0;
+  out.ptr.assign(dim * n + 1, 0);
+  out.cols.resize(static_cast<std::size_t>(start[n]));
+  out.vals.resize(static_cast<std::size_t>(start[n]));
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t r = 0; r < dim; ++r) out.ptr[dim * i + r] = static_cast<int>(start[i] + static_cast<long long>(r * dim) * count[i]);
+  out.ptr[dim * n] = static_cast<int>(start[n]);
+#pragma omp parallel
+  {
+    std::vector<Block> row;
+#pragma omp for schedule(dynamic, 256)
+    for (long long ii = 0; ii < static_cast<long long>(n); ++ii) {
+      const auto i = static_cast<std::size_t>(ii);
+      assemble_row(m, p0 + i, row);
+      for (std::size_t r = 0; r < dim; ++r) {
+        auto pos = static_cast<std::size_t>(start[i] + static_cast<long long>(r * dim) * count[i]);
+        for (const Block& e : row)
+          for (std::size_t t = 0; t < dim; ++t) {
+            out.cols[pos] = static_cast<int>(dim * e.q + t);
+            out.vals[pos++] = e.b[dim * r + t];
+          }
+      }
+    }
+  }
+}
+
+template <class Model, class Block>
+std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const Model& model, const std::vector<DofConstraint>& bc,
+                                                                           double fraction, SolveCounters& c) {
+  const std::size_t n = model.nodes(), ndofs = dim * n;
+  const auto [p0, p1] = system_->owned_nodes(n);
+  auto t = Clock::now();
+  assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
+  c.assemble_s += seconds_since(t);
+  t = Clock::now();
+  value_of_dof_.assign(ndofs, std::nan(""));
+  for (const auto& k : bc) {
+    if (k.dof >= ndofs || !std::isnan(value_of_dof_[k.dof]))
+      return std::vector<Error>{{"", "dof " + std::to_string(k.dof) + " is constrained twice or does not exist", ErrorKind::internal}};
+    value_of_dof_[k.dof] = k.value;
+  }
+  free_dofs_ = ndofs - bc.size();
+  std::vector<double> coords(dim * (p1 - p0));
+  for (std::size_t p = p0; p < p1; ++p) {
+    const auto x = node_position(model, p);
+    for (std::size_t a = 0; a < dim; ++a) coords[dim * (p - p0) + a] = x[a];
+  }
+  nnz_ = system_->sum(static_cast<long long>(rows_.vals.size()));
+  c.reduce_s += seconds_since(t);
+  std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
+  if (auto e = system_->solve(rows_, value_of_dof_, coords, x, fraction, c, last)) return e;
+  u = std::move(x);
+  // F = K u on the owned rows, gathered: the reactions from the unconstrained operator.
+  std::vector<double> mine(rows_.rows(), 0.0);
+  for (std::size_t i = 0; i < rows_.rows(); ++i) {
+    double f = 0.0;
+    for (int k = rows_.ptr[i]; k < rows_.ptr[i + 1]; ++k)
+      f += rows_.vals[static_cast<std::size_t>(k)] * u[static_cast<std::size_t>(rows_.cols[static_cast<std::size_t>(k)])];
+    mine[i] = f;
+  }
+  F = system_->all_gather(mine, ndofs);
+  return std::nullopt;
+}
 
 template <class Model, class Block>
 void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_t ndofs) {
@@ -69,6 +166,7 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
 template <class Model, class Block>
 std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve(const Model& model, const std::vector<DofConstraint>& bc,
                                                                     double fraction, SolveCounters& c) {
+  if (system_) return solve_system(model, bc, fraction, c);
   if (P_.update != UpdateMode::woodbury || upd_ == nullptr) return assemble_and_solve(model, bc, fraction, c);
   const auto tr = Clock::now();
   const bool fits = update_rows(model, c);

@@ -75,6 +75,9 @@ struct Model {
   double area() const { return grid.dx * grid.dx; }
 };
 
+/// Position of node p (for the near-null space of the distributed solver).
+inline std::array<double, 2> node_position(const Model& m, std::size_t p) { return {m.x(p), m.y(p)}; }
+
 /// Linearized stretch of bond (p, s): M . (u_q - u_p) / |xi|.
 double bond_stretch(const Model& m, const std::vector<double>& u, std::size_t p, std::size_t s);
 

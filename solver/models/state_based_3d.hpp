@@ -93,6 +93,9 @@ struct Model {
   std::vector<double> damage() const;
 };
 
+/// Position of node p (for the near-null space of the distributed solver).
+inline std::array<double, 3> node_position(const Model& m, std::size_t p) { return m.mesh.x(p); }
+
 /// Linearized stretch of bond (p, s): M . (u_q - u_p) / |xi|.
 double bond_stretch(const Model& m, const std::vector<double>& u, std::size_t p, std::size_t s);
 

@@ -1,0 +1,64 @@
+#pragma once
+// The distributed backend of the crack driver (solver.type "petsc"): it solves the whole system
+// K u = f, the prescribed dofs kept as scaled Dirichlet rows, with the rows of K split over the MPI
+// ranks by node ranges. Each rank assembles only the rows of the nodes it owns (OwnedRows); the
+// driver itself (bond state, typing, stretch checks) is replicated on every rank and sees the whole
+// u and F, gathered after each solve, so every rank takes the same decisions.
+#include <cstddef>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/error.hpp"
+#include "core/progress.hpp"
+#include "fracture/params.hpp"
+#include "fracture/reduced_solver.hpp"
+
+namespace ccmpd::fracture {
+
+/// The rows of K (unconstrained, full dof numbering) of the nodes this rank owns, as CSR with
+/// ascending columns: row i is dof first_dof + i.
+struct OwnedRows {
+  std::size_t first_dof = 0;
+  std::vector<int> ptr{0};
+  std::vector<int> cols;
+  std::vector<double> vals;
+  std::size_t rows() const { return ptr.size() - 1; }
+};
+
+class SystemSolver {
+ public:
+  virtual ~SystemSolver() = default;
+  /// The nodes [first, last) this rank owns out of `nodes`.
+  virtual std::pair<std::size_t, std::size_t> owned_nodes(std::size_t nodes) const = 0;
+  /// Solves K u = f where value_of_dof[i] is the prescribed value of dof i (NaN: free, no load).
+  /// `coords` holds the owned nodes' coordinates (dim per node, for the rigid-body near-null
+  /// space). u holds a warm start on entry (may be empty) and the whole solution on exit, on every rank.
+  virtual std::optional<std::vector<Error>> solve(const OwnedRows& K, const std::vector<double>& value_of_dof,
+                                                  const std::vector<double>& coords, std::vector<double>& u, double fraction,
+                                                  SolveCounters& c, LastSolve& last) = 0;
+  /// Every rank's `mine` (its owned dofs' values, in rank order) as one vector of `total`, on every rank.
+  virtual std::vector<double> all_gather(const std::vector<double>& mine, std::size_t total) = 0;
+  /// The sum of `mine` over the ranks.
+  virtual long long sum(long long mine) = 0;
+  /// What the result's solver block calls this backend.
+  virtual std::string name() const = 0;
+  /// The solver block's `numerics`: iterations, residuals, preconditioner setups and times.
+  virtual nlohmann::json numerics() const = 0;
+};
+
+/// The PETSc backend (solver/fracture/petsc_backend.cpp). Initializes PETSc (and MPI) on first use
+/// when the program has not: the program then ends it with finalize_petsc().
+std::unique_ptr<SystemSolver> make_system_solver(const SolverParams& p, int dim, Progress& progress);
+
+/// The MPI world of this process (rank, size), initializing PETSc and MPI if needed.
+struct MpiWorld {
+  int rank = 0, size = 1;
+};
+MpiWorld init_petsc();
+/// Ends PETSc and MPI if this process started them; call once, before exit.
+void finalize_petsc();
+
+}  // namespace ccmpd::fracture

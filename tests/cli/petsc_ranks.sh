@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# mpirun -n N ccmpd run with solver.type "petsc": N = 1, 2 and 4 ranks reproduce the direct solver's
+# bond state at every step and its reactions to 1e-8 (2D coarse three-point bending; 3D Brokenshire
+# tiny on 1 and 2 ranks); one result document on stdout and one set of files from rank 0; a bad
+# PETSc option exits 2 naming /solver/petsc_options once; a non-PETSc spec on 2 ranks exits 2.
+set -euo pipefail
+ccmpd="$1"; src="$2"
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+# OpenMPI refuses root unless told (tests and CI only); 4 ranks on 2 cores need --oversubscribe.
+if [ "$(id -u)" -eq 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
+mpi=(mpirun --oversubscribe --bind-to none)
+export OMP_NUM_THREADS=1
+
+with_solver() {  # spec, solver JSON, output
+  python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["solver"]=json.loads(sys.argv[2]); json.dump(d,open(sys.argv[3],"w"))' "$1" "$2" "$3"
+}
+compare() {  # reference, candidate, reaction keys...
+  python3 - "$@" <<'PY'
+import json, sys
+ref, cand, keys = json.load(open(sys.argv[1])), json.load(open(sys.argv[2])), sys.argv[3:]
+a, b = cand["history"], ref["history"]
+assert len(a) == len(b), f"{len(a)} steps against {len(b)}"
+worst = 0.0
+for x, y in zip(a, b):
+    for k in ("broken_bonds", "pd_nodes", "pd_nodes_scheme2"):
+        assert x[k] == y[k], f"step {x['step']}: {k} {x[k]} against {y[k]}"
+    for k in keys:
+        if y[k] != 0:
+            worst = max(worst, abs(x[k] - y[k]) / abs(y[k]))
+assert worst <= 1e-8, f"reactions differ by {worst:.3g} (relative)"
+print(f"  {sys.argv[2].split('/')[-1]}: {len(a)} steps, {a[-1]['broken_bonds']} broken bonds, same bond state; "
+      f"reactions within {worst:.2g}; {cand['numerics']['ranks']} ranks, {cand['solver']['iterations']} iterations")
+PY
+}
+
+with_solver "$src/jobs/three_point_bending/coarse.json" '{"type":"direct"}' "$tmp/tpb_direct.json"
+with_solver "$src/jobs/three_point_bending/coarse.json" '{"type":"petsc"}' "$tmp/tpb_petsc.json"
+"$ccmpd" run -q "$tmp/tpb_direct.json" > "$tmp/tpb_direct.out"
+for n in 1 2 4; do
+  "${mpi[@]}" -n "$n" "$ccmpd" run -q "$tmp/tpb_petsc.json" --out "$tmp/tpb_out$n" > "$tmp/tpb_petsc$n.out"
+  compare "$tmp/tpb_direct.out" "$tmp/tpb_petsc$n.out" F_A F_B F_C F_C_scheme2
+  [ -f "$tmp/tpb_out$n/result.json" ] || { echo "FAIL: $n ranks wrote no result.json"; exit 1; }
+done
+
+with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"direct"}' "$tmp/bt_direct.json"
+with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"petsc"}' "$tmp/bt_petsc.json"
+"$ccmpd" run -q "$tmp/bt_direct.json" > "$tmp/bt_direct.out"
+for n in 1 2; do
+  "${mpi[@]}" -n "$n" "$ccmpd" run -q "$tmp/bt_petsc.json" > "$tmp/bt_petsc$n.out"
+  compare "$tmp/bt_direct.out" "$tmp/bt_petsc$n.out" F_A F_B F_C F_D
+done
+
+# A bad option: exit 2, the pointer named once (rank 0 speaks), nothing on stdout.
+with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"petsc","petsc_options":"-ksp_typo 3"}' "$tmp/bad.json"
+set +e
+"${mpi[@]}" -n 2 "$ccmpd" run -q "$tmp/bad.json" > "$tmp/bad.out" 2> "$tmp/bad.err"; rc=$?
+set -e
+[ "$rc" -eq 2 ] || { echo "FAIL: bad PETSc option exited $rc, expected 2"; cat "$tmp/bad.err"; exit 1; }
+[ "$(grep -c '/solver/petsc_options:' "$tmp/bad.err")" -eq 1 ] || { echo "FAIL: /solver/petsc_options not named once"; cat "$tmp/bad.err"; exit 1; }
+[ ! -s "$tmp/bad.out" ] || { echo "FAIL: a refused run printed a result"; exit 1; }
+echo "  bad option on 2 ranks: exit 2, $(grep '/solver/petsc_options:' "$tmp/bad.err" | cut -c1-120)"
+
+# A serial backend on 2 ranks would run twice: refused.
+set +e
+"${mpi[@]}" -n 2 "$ccmpd" run -q "$tmp/bt_direct.json" > "$tmp/serial.out" 2> "$tmp/serial.err"; rc=$?
+set -e
+[ "$rc" -eq 2 ] && grep -q '/solver/type:' "$tmp/serial.err" || { echo "FAIL: direct solver on 2 ranks: exit $rc"; cat "$tmp/serial.err"; exit 1; }
+echo "petsc_ranks: ok"

@@ -1,0 +1,130 @@
+// solver.type "petsc" against the direct solver on the coarse crack runs (2D three-point bending,
+// 3D Brokenshire tiny), on one rank (the multi-rank runs: tests/cli/petsc_ranks.sh), and its
+// refusals: unknown or failing PETSc options (invalid spec at /solver/petsc_options) and a solve
+// that does not converge (numerical, /solver).
+#include <gtest/gtest.h>
+
+#include "fracture/system_solver.hpp"
+#include "test_support.hpp"
+
+namespace ccmpd {
+namespace {
+
+using testing::expect_same_load_path;
+using testing::load_json;
+using testing::parse_or_fail;
+using testing::run_or_fail;
+
+nlohmann::json with_solver(nlohmann::json d, const nlohmann::json& solver) {
+  d["solver"] = solver;
+  return d;
+}
+
+std::vector<Error> run_errors(const nlohmann::json& doc) {
+  NullProgress progress;
+  auto r = run(parse_or_fail(doc), progress);
+  EXPECT_FALSE(r) << "the run was expected to fail";
+  return r ? std::vector<Error>{} : r.errors();
+}
+
+TEST(PetscBackend, ThreePointBendingFollowsTheDirectRun) {
+  const auto doc = load_json("jobs/three_point_bending/coarse.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result petsc = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+  // The same bond state and typings at every step; the reactions to the solve tolerance.
+  const double worst = expect_same_load_path(petsc, direct, {"F_A", "F_B", "F_C", "F_C_scheme2"}, 1e-8);
+  EXPECT_LT(worst, 1e-8);
+  EXPECT_GT(petsc.extra.at("broken_bonds").get<int>(), 0);
+  const auto& num = petsc.extra.at("numerics");
+  EXPECT_EQ(num.at("ksp"), "gmres");
+  EXPECT_EQ(num.at("pc"), "gamg");
+  EXPECT_LE(num.at("worst_residual").get<double>(), 1e-10);
+  // Re-solves after break events reuse the preconditioner: far fewer setups than solves.
+  const int solves = petsc.extra.at("solver").at("solves").get<int>();
+  EXPECT_LT(2 * num.at("pc_setups").get<int>(), solves) << num.dump();
+  EXPECT_EQ(petsc.history.back().at("e_r").at("scheme1").get<double>() > 0, true);
+  EXPECT_NEAR(petsc.history.back().at("e_r").at("scheme1").get<double>(), direct.history.back().at("e_r").at("scheme1").get<double>(),
+              1e-6 * direct.history.back().at("e_r").at("scheme1").get<double>());
+}
+
+TEST(PetscBackend, BrokenshireTinyFollowsTheDirectRun) {
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result petsc = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+  const double worst = expect_same_load_path(petsc, direct, {"F_A", "F_B", "F_C", "F_D"}, 1e-8);
+  EXPECT_LT(worst, 1e-8);
+  EXPECT_EQ(petsc.extra.at("break_events"), direct.extra.at("break_events"));
+  EXPECT_EQ(petsc.extra.at("solver").at("type"), "petsc");
+}
+
+TEST(PetscBackend, UnitDirichletRowsGiveTheSameRun) {
+  // The Dirichlet rows scaled 1 instead of K_ii: the same answer (GAMG may need more iterations).
+  const auto doc = load_json("jobs/three_point_bending/coarse.json");
+  const Result diag = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+  const Result one = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}, {"dirichlet_scale", "one"}})));
+  expect_same_load_path(one, diag, {"F_A", "F_B", "F_C"}, 1e-8);
+  EXPECT_EQ(one.extra.at("numerics").at("dirichlet_scale"), "one");
+}
+
+TEST(PetscBackend, MumpsThroughPetscOptionsRebuildsItsFactorsOnChange) {
+  // A distributed LU: exact solves, and a reused factorization of an older K is no preconditioner
+  // for preonly, so every change of K rebuilds it (the rebuild path of the reuse rule).
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result lu = run_or_fail(parse_or_fail(
+      with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps"}})));
+  expect_same_load_path(lu, direct, {"F_A", "F_B", "F_C", "F_D"}, 1e-8);
+  const auto& num = lu.extra.at("numerics");
+  EXPECT_EQ(num.at("ksp"), "preonly");
+  EXPECT_EQ(num.at("pc"), "lu");
+  EXPECT_GT(num.at("pc_rebuilds").get<int>(), 0);
+  EXPECT_EQ(num.at("pc_setups").get<int>(), num.at("pc_rebuilds").get<int>() + 1);  // scheme 1's KSP: one cold setup
+  EXPECT_EQ(num.at("scheme2").at("pc_setups").get<int>(), num.at("scheme2").at("pc_rebuilds").get<int>() + 1);
+}
+
+TEST(PetscBackend, AnOptionPetscDoesNotUseIsAnInvalidSpec) {
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const auto errors = run_errors(with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-ksp_type gmres -ksp_gmres_restrat 30"}}));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].pointer, "/solver/petsc_options");
+  EXPECT_EQ(errors[0].kind, ErrorKind::invalid_spec);
+  EXPECT_NE(errors[0].reason.find("-ksp_gmres_restrat"), std::string::npos) << errors[0].reason;
+  EXPECT_EQ(errors[0].reason.find("-ksp_type,"), std::string::npos) << "a used option was reported: " << errors[0].reason;
+}
+
+TEST(PetscBackend, AnUnknownPreconditionerIsAnInvalidSpec) {
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const auto errors = run_errors(with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-pc_type no_such_pc"}}));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].pointer, "/solver/petsc_options");
+  EXPECT_EQ(errors[0].kind, ErrorKind::invalid_spec);
+  EXPECT_NE(errors[0].reason.find("no_such_pc"), std::string::npos) << errors[0].reason;
+}
+
+TEST(PetscBackend, AnIterationLimitBelowConvergenceIsANumericalErrorAtSolver) {
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const auto errors = run_errors(with_solver(doc, {{"type", "petsc"}, {"max_iterations", 2}}));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].pointer, "/solver");
+  EXPECT_EQ(errors[0].kind, ErrorKind::numerical);
+  EXPECT_NE(errors[0].reason.find("DIVERGED_ITS"), std::string::npos) << errors[0].reason;
+  EXPECT_EQ(exit_code(errors[0].kind), 1);
+}
+
+TEST(PetscBackend, LuUpdatesAreRefusedAtFractureUpdate) {
+  auto doc = with_solver(load_json("tests/specs/brokenshire_tiny.json"), {{"type", "petsc"}});
+  doc["fracture"]["update"] = "woodbury";
+  auto spec = parse_spec(doc);
+  ASSERT_FALSE(spec);
+  EXPECT_EQ(spec.errors()[0].pointer, "/fracture/update");
+}
+
+}  // namespace
+}  // namespace ccmpd
+
+int main(int argc, char** argv) {
+  ::testing::InitGoogleTest(&argc, argv);
+  const int rc = RUN_ALL_TESTS();
+  ccmpd::fracture::finalize_petsc();  // PETSc and MPI end once, after every test
+  return rc;
+}
