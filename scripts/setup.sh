@@ -7,6 +7,7 @@ PKGS=(
   libhdf5-dev nlohmann-json3-dev libcpp-httplib-dev libsqlite3-dev sqlite3
   libvalijson-dev libmuparser-dev libcli11-dev libssl-dev
   libgtest-dev libgmock-dev
+  petsc-dev openmpi-bin  # solver.type "petsc": PETSc 3.18 with OpenMPI, hypre, MUMPS (mpirun -n N ccmpd run)
   clang libclang-rt-14-dev
   curl python3
   slurm-wlm munge  # tests/slurm/run.sh: a one-node Slurm cluster on localhost (about 80 s to install)

@@ -181,11 +181,15 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
       kind2 = scene.switch_nodes(seedk, has_broken, 2.0 * model.delta, blocked);
       for (std::size_t p = 0; p < n; ++p)
         if (model.kind[p] == NodeKind::pd) kind2[p] = NodeKind::pd;
-      Model m2 = model;
-      m2.kind = kind2;
-      s2.warm_start_from(s1);
-      progress.report(fraction, step_text(step) + ": solving the scheme 2 typing (" + solver_word + ")");
-      if (auto e = s2.solve(m2, scene.bc, fraction, cnt)) return e;
+      if (kind2 == model.kind) {
+        s2.adopt(s1);  // the same typing, bond state and supports: the same K and u (no solve)
+      } else {
+        Model m2 = model;
+        m2.kind = kind2;
+        s2.warm_start_from(s1);
+        progress.report(fraction, step_text(step) + ": solving the scheme 2 typing (" + solver_word + ")");
+        if (auto e = s2.solve(m2, scene.bc, fraction, cnt)) return e;
+      }
       changed_since_s2 = false;
     }
     post_s += seconds_since(tp);

@@ -38,6 +38,14 @@ class UnitOperator {
 
   std::optional<std::vector<Error>> solve(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
 
+  /// The other operator's solution, for the same K and constraints (its own factorization and
+  /// preconditioner stay as they are: a later solve updates from them).
+  void adopt(const UnitOperator& other) {
+    u = other.u;
+    F = other.F;
+    last = other.last;
+    u_free_ = other.u_free_;
+  }
   /// The other typing's solution as the warm start of an iterative backend.
   void warm_start_from(const UnitOperator& other) {
     u_free_ = other.u_free_;

@@ -181,6 +181,11 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
       errors.push_back({"/material/E_pd", "a separate PD modulus is implemented for bar1d and bond-based plate2d only"});
   }
 
+  // More than one rank needs the distributed backend; the others run on one process.
+  if (d.contains("resources") && d["resources"].value("ranks", 1) > 1 &&
+      !(d.contains("solver") && d["solver"].value("type", std::string()) == "petsc"))
+    errors.push_back({"/resources/ranks", "more than one MPI rank needs solver.type \"petsc\" (the other backends run on one process)"});
+
   const json& pdm = d.contains("pd_model") ? d["pd_model"] : json::object();
   spec.pd_model.type = pdm.value("type", std::string("bond_based")) == "state_based" ? PdModelType::state_based
                                                                                      : PdModelType::bond_based;
