@@ -9,9 +9,29 @@
 #include <filesystem>
 #include <set>
 
+#include "store/text_file.hpp"
 #include "studies/sweep.hpp"
 
 namespace ccmpd::server {
+
+std::string write_probe(const std::string& file) {
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return errno_text(errno);
+  std::string why;
+  const char block[4096] = {};
+  std::size_t done = 0;
+  while (done < sizeof block && why.empty()) {
+    const ssize_t n = ::write(fd, block + done, sizeof block - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) why = errno_text(errno);
+    else if (n == 0) why = errno_text(ENOSPC);
+    else done += static_cast<std::size_t>(n);
+  }
+  if (why.empty() && ::fsync(fd) != 0) why = errno_text(errno);
+  ::close(fd);
+  ::unlink(file.c_str());
+  return why;
+}
 
 Outcome<std::unique_ptr<DataDir>> DataDir::open(const std::string& path) {
   std::error_code ec;
@@ -21,18 +41,24 @@ Outcome<std::unique_ptr<DataDir>> DataDir::open(const std::string& path) {
     std::filesystem::create_directories(path + sub, ec);
     if (ec) return Error{"", "cannot create " + path + sub + ": " + ec.message(), ErrorKind::io};
   }
-  const std::string lock = path + "/lock";
-  const int fd = ::open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-  if (fd < 0) return Error{"", "cannot open " + lock + ": " + std::strerror(errno), ErrorKind::io};
+  // The lock is an flock on the directory itself (an fd of DIR, held for the process's life and
+  // released by the kernel however it ends, kill -9 included), not on a file in it: a lock file can
+  // be deleted, and a second process would then lock a new file of the same name.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return Error{"", "cannot open data directory " + path + ": " + errno_text(errno), ErrorKind::io};
   if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
     ::close(fd);
-    return Error{"", "data directory " + path + " is in use by another ccmpd process (" + lock + " is locked)",
-                 ErrorKind::resource};
+    if (err == EWOULDBLOCK)
+      return Error{"", "data directory " + path + " is in use by another ccmpd process (it holds the directory's lock)",
+                   ErrorKind::resource};
+    return Error{"", "cannot lock data directory " + path + ": " + errno_text(err), ErrorKind::io};
   }
-  const std::string pid = std::to_string(::getpid()) + "\n";
-  if (::ftruncate(fd, 0) == 0) {
-    ssize_t ignored = ::write(fd, pid.data(), pid.size());
-    (void)ignored;
+  // Can DIR be written (and synced)? A full or read-only file system is refused here, in one line,
+  // rather than by the first transaction or result file.
+  if (auto probe = write_probe(path + "/.write-probe"); !probe.empty()) {
+    ::close(fd);
+    return Error{"", "data directory " + path + " is not writable: " + probe, ErrorKind::io};
   }
   return std::unique_ptr<DataDir>(new DataDir(std::filesystem::absolute(path).lexically_normal().string(), fd));
 }
@@ -64,16 +90,16 @@ int DataDir::remove_orphan_results(const std::vector<std::string>& stored) const
   return n;
 }
 
-Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force) {
+Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force, int max_attempts) {
   auto job = prepare_job(spec);
   if (!job) return job.errors();
-  return store.submit_job(*job, force);
+  return store.submit_job(*job, force, max_attempts);
 }
 
-Outcome<SubmitOutcome> submit_study(Store& store, const json& study, bool force) {
+Outcome<SubmitOutcome> submit_study(Store& store, const json& study, bool force, int max_attempts) {
   auto prepared = prepare_study(study);
   if (!prepared) return prepared.errors();
-  return store.submit_study(prepared->hash, study, prepared->mode, prepared->points, force);
+  return store.submit_study(prepared->hash, study, prepared->mode, prepared->points, force, max_attempts);
 }
 
 std::int64_t parse_ref(const std::string& text, char prefix) {

@@ -9,7 +9,7 @@
 
 namespace ccmpd::server {
 
-/// DIR/ccmpd.sqlite, DIR/results/*.h5, DIR/work/ (scratch), DIR/lock (flock: one process per DIR).
+/// DIR/ccmpd.sqlite, DIR/results/*.h5, DIR/work/ (scratch), and an flock on DIR itself (one process per DIR).
 class DataDir {
  public:
   static Outcome<std::unique_ptr<DataDir>> open(const std::string& path);
@@ -31,11 +31,15 @@ class DataDir {
   int lock_fd_;
 };
 
-/// Validates and stores one spec (dedupe by the hash of the resolved spec unless force).
-Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force);
+/// Creates file, writes and fsyncs 4 KiB, removes it: "" when that worked, else why not (errno_text).
+std::string write_probe(const std::string& file);
+
+/// Validates and stores one spec (dedupe by the hash of the resolved spec unless force); a new job
+/// gets max_attempts attempts.
+Outcome<SubmitOutcome> submit_job(Store& store, const json& spec, bool force, int max_attempts = 3);
 
 /// Expands, validates and stores a study.
-Outcome<SubmitOutcome> submit_study(Store& store, const json& study, bool force);
+Outcome<SubmitOutcome> submit_study(Store& store, const json& study, bool force, int max_attempts = 3);
 
 /// Parses an id: "j17" / "s3" (prefix given) or a bare number. 0 when malformed.
 std::int64_t parse_ref(const std::string& text, char prefix);
