@@ -2,6 +2,7 @@
 
 #include <hdf5.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -9,6 +10,7 @@
 #include <map>
 
 #include "core/atomic_file.hpp"
+#include "store/text_file.hpp"
 
 namespace ccmpd::server {
 
@@ -153,6 +155,7 @@ Outcome<std::string> Hdf5ResultWriter::write(const ResultFile& f) {
   const std::string base = dir_ + "/j" + std::to_string(f.job_id) + ".a" + std::to_string(f.attempt) + ".h5";
   const std::string tmp = base + ".tmp";
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  errno = 0;  // HDF5 reports no errno: a full disk or an I/O error is read from it below
   try {
     H5Id file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
     if (!file.ok()) throw H5Failure("HDF5: cannot create " + tmp);
@@ -187,8 +190,11 @@ Outcome<std::string> Hdf5ResultWriter::write(const ResultFile& f) {
     if (f.history.is_array() && !f.history.empty()) write_history(file, f.history);
     check(H5Fflush(file, H5F_SCOPE_GLOBAL), "flush");
   } catch (const std::exception& e) {
+    const int err = errno;
     std::remove(tmp.c_str());
-    return Error{"", e.what(), ErrorKind::io};
+    std::string why = e.what();
+    if (err == ENOSPC || err == EIO || err == EDQUOT) why += ": " + errno_text(err);
+    return Error{"", why, ErrorKind::io};
   }
   if (auto committed = commit_file(tmp, base); !committed) return committed.errors();
   return base;

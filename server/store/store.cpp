@@ -2,6 +2,7 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <stdexcept>
 #include <utility>
 
@@ -210,6 +211,21 @@ void Store::migrate() {
     CREATE INDEX IF NOT EXISTS study_points_by_job ON study_points(job_id);
     INSERT OR IGNORE INTO meta(key, value) VALUES('schema_version', '1');
   )sql");
+  // Schema 2: jobs.not_before, the earliest time a retried job may be claimed again (backoff).
+  bool has_not_before = false;
+  {
+    Stmt cols(db_, "SELECT name FROM pragma_table_info('jobs')");
+    while (cols.step()) has_not_before = has_not_before || cols.text(0) == "not_before";
+  }
+  if (!has_not_before) exec_sql(db_, "ALTER TABLE jobs ADD COLUMN not_before REAL NOT NULL DEFAULT 0");
+  // ... and studies.cancelled_at: a cancelled study no longer needs its (shared) jobs.
+  bool has_cancelled_at = false;
+  {
+    Stmt cols(db_, "SELECT name FROM pragma_table_info('studies')");
+    while (cols.step()) has_cancelled_at = has_cancelled_at || cols.text(0) == "cancelled_at";
+  }
+  if (!has_cancelled_at) exec_sql(db_, "ALTER TABLE studies ADD COLUMN cancelled_at REAL NOT NULL DEFAULT 0");
+  exec_sql(db_, "UPDATE meta SET value = '2' WHERE key = 'schema_version'");
   tx.commit();
 }
 
@@ -330,13 +346,13 @@ std::vector<StudyRow> Store::studies() {
   return out;
 }
 
-std::vector<StudyPointRow> Store::study_points(std::int64_t study_id) {
+std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64_t offset, std::int64_t limit) {
   std::lock_guard lock(mutex_);
   const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + kResultColumns +
                           " FROM study_points p JOIN jobs j ON j.id = p.job_id LEFT JOIN results r ON r.job_id = j.id"
-                          " WHERE p.study_id = ?1 ORDER BY p.point";
+                          " WHERE p.study_id = ?1 ORDER BY p.point LIMIT ?3 OFFSET ?2";
   Stmt s(db_, sql.c_str());
-  s.bind(1, study_id);
+  s.bind(1, study_id).bind(2, std::max<std::int64_t>(0, offset)).bind(3, limit < 0 ? std::int64_t(-1) : limit);
   std::vector<StudyPointRow> out;
   while (s.step()) {
     StudyPointRow row;
@@ -395,7 +411,10 @@ std::vector<std::string> Store::result_paths() {
 std::optional<Claim> Store::claim(const std::string& owner, double lease_s) {
   std::lock_guard lock(mutex_);
   Tx tx(db_);
-  Stmt pick(db_, "SELECT id, spec_hash, spec, attempts FROM jobs WHERE status = 'queued' ORDER BY id LIMIT 1");
+  const double now = clock_.now();
+  Stmt pick(db_,
+            "SELECT id, spec_hash, spec, attempts FROM jobs WHERE status = 'queued' AND not_before <= ?1 ORDER BY id LIMIT 1");
+  pick.bind(1, now);
   if (!pick.step()) return std::nullopt;
   Claim c;
   c.job_id = pick.i64(0);
@@ -403,7 +422,6 @@ std::optional<Claim> Store::claim(const std::string& owner, double lease_s) {
   c.spec = pick.js(2);
   c.attempt = static_cast<int>(pick.i64(3)) + 1;
   c.owner = owner;
-  const double now = clock_.now();
   Stmt up(db_,
           "UPDATE jobs SET status = 'running', attempts = ?2, lease_owner = ?3, lease_expires = ?4, progress = 0, "
           "stage = 'starting', started_at = ?5 WHERE id = ?1 AND status = 'queued'");
@@ -496,6 +514,64 @@ bool Store::fail(const Claim& c, const std::string& error, const RunStats& stats
   return true;
 }
 
+RetryResult Store::retry_or_fail(const Claim& c, const std::string& error, const RunStats& stats, double backoff_s) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  if (!lease_holds(db_, c)) return RetryResult::lost;
+  Stmt left(db_, "SELECT max_attempts FROM jobs WHERE id = ?1");
+  left.bind(1, c.job_id);
+  left.step();
+  const int max_attempts = static_cast<int>(left.i64(0));
+  const double now = clock_.now();
+  if (c.attempt < max_attempts) {
+    const std::string why = "attempt " + std::to_string(c.attempt) + " of " + std::to_string(max_attempts) + ": " + error;
+    Stmt j(db_,
+           "UPDATE jobs SET status = 'queued', error = ?2, not_before = ?3, progress = 0, stage = 'retrying', "
+           "lease_owner = '', lease_expires = 0 WHERE id = ?1");
+    j.bind(1, c.job_id).bind(2, why).bind(3, now + std::max(0.0, backoff_s));
+    j.exec();
+    finish_attempt(db_, c, now, "retried", error, stats);
+    tx.commit();
+    return RetryResult::requeued;
+  }
+  const std::string why = error + " (on every one of " + std::to_string(max_attempts) + " attempts)";
+  Stmt j(db_,
+         "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3, lease_owner = '', lease_expires = 0 "
+         "WHERE id = ?1");
+  j.bind(1, c.job_id).bind(2, why).bind(3, now);
+  j.exec();
+  finish_attempt(db_, c, now, "failed", error, stats);
+  tx.commit();
+  return RetryResult::failed;
+}
+
+int Store::retry_failed_points(std::int64_t study_id, int max_attempts) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  struct Failed {
+    int point;
+    NewJob job;
+  };
+  std::vector<Failed> failed;
+  {
+    Stmt s(db_,
+           "SELECT p.point, j.spec_hash, j.spec, j.scene FROM study_points p JOIN jobs j ON j.id = p.job_id "
+           "WHERE p.study_id = ?1 AND j.status = 'failed' ORDER BY p.point");
+    s.bind(1, study_id);
+    while (s.step()) failed.push_back({static_cast<int>(s.i64(0)), NewJob{s.text(1), s.js(2), s.text(3)}});
+  }
+  for (const auto& f : failed) {
+    // A live job with the same spec (another study's rerun, say) serves; otherwise a new one.
+    auto job_id = live_job_by_hash(f.job.spec_hash);
+    if (!job_id) job_id = insert_job(f.job, max_attempts);
+    Stmt u(db_, "UPDATE study_points SET job_id = ?3 WHERE study_id = ?1 AND point = ?2");
+    u.bind(1, study_id).bind(2, f.point).bind(3, *job_id);
+    u.exec();
+  }
+  tx.commit();
+  return static_cast<int>(failed.size());
+}
+
 bool Store::release(const Claim& c, const std::string& why) {
   std::lock_guard lock(mutex_);
   Tx tx(db_);
@@ -539,19 +615,55 @@ CancelResult Store::cancel_job(std::int64_t id) {
   return CancelResult::cancelled;
 }
 
-int Store::cancel_study(std::int64_t id) {
-  std::vector<std::int64_t> ids;
-  {
-    std::lock_guard lock(mutex_);
-    Stmt s(db_,
-           "SELECT j.id FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 AND "
-           "j.status IN ('queued','running')");
-    s.bind(1, id);
-    while (s.step()) ids.push_back(s.i64(0));
+int Store::cancel_study(std::int64_t id, int* kept_shared) {
+  std::lock_guard lock(mutex_);
+  Tx tx(db_);
+  const double now = clock_.now();
+  // The study's unfinished jobs that no other study still needs (one not cancelled): a job
+  // deduplicated into several studies is reference-counted by their points.
+  const std::string mine = "SELECT p.job_id FROM study_points p WHERE p.study_id = ?1";
+  const std::string needed_elsewhere =
+      "EXISTS (SELECT 1 FROM study_points p2 JOIN studies s2 ON s2.id = p2.study_id "
+      "WHERE p2.job_id = j.id AND p2.study_id <> ?1 AND s2.cancelled_at = 0)";
+  const std::string doomed = "SELECT j.id FROM jobs j WHERE j.id IN (" + mine +
+                             ") AND j.status IN ('queued','running') AND NOT " + needed_elsewhere;
+  if (kept_shared) {
+    Stmt k(db_, ("SELECT count(*) FROM jobs j WHERE j.id IN (" + mine + ") AND j.status IN ('queued','running') AND " +
+                 needed_elsewhere).c_str());
+    k.bind(1, id);
+    k.step();
+    *kept_shared = static_cast<int>(k.i64(0));
   }
-  int n = 0;
-  for (auto job_id : ids) n += cancel_job(job_id) == CancelResult::cancelled ? 1 : 0;
+  {
+    Stmt a(db_, ("UPDATE attempts SET outcome = 'cancelled', finished_at = ?2 WHERE outcome = 'running' AND job_id IN (" +
+                 doomed + " AND j.status = 'running' AND j.attempts = attempts.attempt)").c_str());
+    a.bind(1, id).bind(2, now);
+    a.exec();
+  }
+  Stmt u(db_, ("UPDATE jobs SET status = 'cancelled', finished_at = ?2, lease_owner = '', lease_expires = 0, "
+               "error = 'cancelled by request' WHERE id IN (" + doomed + ")").c_str());
+  u.bind(1, id).bind(2, now);
+  u.exec();
+  const int n = sqlite3_changes(db_);
+  Stmt st(db_, "UPDATE studies SET cancelled_at = ?2 WHERE id = ?1 AND cancelled_at = 0");
+  st.bind(1, id).bind(2, now);
+  st.exec();
+  tx.commit();
   return n;
+}
+
+std::string Store::write_probe() {
+  std::lock_guard lock(mutex_);
+  try {
+    Tx tx(db_);
+    Stmt s(db_, "INSERT OR REPLACE INTO meta(key, value) VALUES('health_probe', ?1)");
+    s.bind(1, std::to_string(clock_.now()));
+    s.exec();
+    tx.commit();
+    return "";
+  } catch (const std::exception& e) {
+    return e.what();
+  }
 }
 
 int Store::requeue_expired() {

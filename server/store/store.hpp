@@ -62,7 +62,7 @@ struct JobRow {
   std::string scene;
   JobStatus status = JobStatus::queued;
   int attempts = 0;          // claims so far
-  int max_attempts = 3;      // lease expiries tolerated before the job fails
+  int max_attempts = 3;      // attempts (lease expiries, killed children, ENOSPC/EIO) before the job fails
   double progress = 0.0;     // fraction of the current attempt
   std::string stage;
   std::string error;         // why it failed (failed jobs)
@@ -144,6 +144,10 @@ struct SubmitOutcome {
 
 enum class CancelResult { not_found, cancelled, already_final };
 
+/// What retry_or_fail did: the job went back to the queue, it failed (no attempts left), or the
+/// lease was already lost (nothing changed).
+enum class RetryResult { requeued, failed, lost };
+
 struct JobFilter {
   std::optional<JobStatus> status;
   std::optional<std::int64_t> study;
@@ -176,7 +180,8 @@ class Store {
   std::optional<StudyRow> study(std::int64_t id);
   /// Every study, newest first (GET /v1/studies, the dashboard's list).
   std::vector<StudyRow> studies();
-  std::vector<StudyPointRow> study_points(std::int64_t study_id);
+  /// The study's points in point order: all of them, or limit (>= 0) of them from offset on.
+  std::vector<StudyPointRow> study_points(std::int64_t study_id, std::int64_t offset = 0, std::int64_t limit = -1);
   StatusCounts study_counts(std::int64_t study_id);
   std::optional<ResultRow> result(std::int64_t job_id);
   json history(std::int64_t job_id);
@@ -199,12 +204,26 @@ class Store {
   /// Marks the job failed (if the lease holds).
   bool fail(const Claim& claim, const std::string& error, const RunStats& stats);
 
+  /// A failure that another attempt may not repeat (the child killed from outside, ENOSPC, EIO): if
+  /// the lease holds and attempts are left, the job is queued again, not to be claimed before
+  /// now + backoff_s, its error saying which attempt failed and why; else it fails with the reason.
+  RetryResult retry_or_fail(const Claim& claim, const std::string& error, const RunStats& stats, double backoff_s);
+
+  /// Points of the study whose job failed get a fresh job (or a live one with the same spec): the
+  /// failed jobs and their attempts stay as they were. One transaction; returns how many points.
+  int retry_failed_points(std::int64_t study_id, int max_attempts = 3);
+
   /// Gives a job back to the queue (worker shutdown): status queued, the attempt not counted.
   bool release(const Claim& claim, const std::string& why);
 
   CancelResult cancel_job(std::int64_t id);
-  /// Cancels every queued or running job of the study; returns how many.
-  int cancel_study(std::int64_t id);
+  /// Marks the study cancelled and cancels its queued and running jobs that no other study (one not
+  /// cancelled) shares, in one transaction; returns how many. kept_shared, if given, gets the number
+  /// of unfinished jobs left running for other studies.
+  int cancel_study(std::int64_t id, int* kept_shared = nullptr);
+
+  /// Commits a one-row write: "" when the store takes writes, else why not (GET /v1/health).
+  std::string write_probe();
 
   /// Requeues running jobs whose lease expired before now (failing those out of attempts).
   /// Returns how many jobs were requeued or failed.

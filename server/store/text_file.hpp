@@ -1,6 +1,7 @@
 #pragma once
 // Whole-file reads of the service's small files (task specs, results, tokens, suites). Writes go
 // through write_file_atomic (core/atomic_file.hpp).
+#include <cstring>
 #include <fstream>
 #include <optional>
 #include <sstream>
@@ -15,6 +16,12 @@ inline std::optional<std::string> read_file(const std::string& path) {
   std::stringstream buf;
   buf << in.rdbuf();
   return buf.str();
+}
+
+/// strerror's text and the errno name (glibc): "No space left on device (ENOSPC)".
+inline std::string errno_text(int err) {
+  const char* name = ::strerrorname_np(err);
+  return std::string(std::strerror(err)) + (name ? std::string(" (") + name + ")" : std::string());
 }
 
 /// The file's bytes, or "" when it cannot be opened (for optional files: a missing one reads empty).
