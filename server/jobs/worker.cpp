@@ -2,7 +2,10 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstring>
 #include <filesystem>
@@ -162,22 +165,68 @@ RunStats stats_of(const ChildResult& r) {
 
 }  // namespace
 
+namespace {
+
+std::string signal_name(int sig) {
+  const char* abbrev = ::sigabbrev_np(sig);  // glibc 2.32: "KILL"
+  return abbrev ? std::string("SIG") + abbrev : std::string(strsignal(sig));
+}
+
+/// An allocation failed in the child: the engine's "out of memory" (ErrorKind::resource) exit, or
+/// a std::bad_alloc that escaped (terminate, SIGABRT).
+bool allocation_failed(const ChildResult& r) {
+  if (r.err_tail.find("std::bad_alloc") != std::string::npos) return true;
+  return r.signal == 0 && r.exit_code == exit_code(ErrorKind::resource) && r.err_tail.find("out of memory") != std::string::npos;
+}
+
+}  // namespace
+
+bool transient_failure(const ChildResult& r) {
+  if (!r.started || r.timed_out || r.output_overflow || r.stopped) return false;
+  switch (r.signal) {
+    case SIGKILL: case SIGTERM: case SIGINT: case SIGHUP: case SIGQUIT: return !allocation_failed(r);
+    default: return false;
+  }
+}
+
+bool transient_io_error(const std::string& reason) {
+  for (int err : {ENOSPC, EIO, EDQUOT})
+    if (reason.find(std::strerror(err)) != std::string::npos) return true;
+  return false;
+}
+
 std::string describe_failure(const ChildResult& r, const Limits& limits) {
   const std::string tail = last_lines(r.err_tail, 6);
   if (!r.started) return "could not start the engine: " + r.start_error;
   if (r.timed_out) return "wall-time limit of " + std::to_string(limits.wall_s) + " s exceeded; killed";
   if (r.output_overflow) return "the engine printed more than the output limit; killed";
+  const std::string memory = allocation_failed(r) && limits.memory_bytes > 0
+                                 ? "; an allocation failed under the memory limit (RLIMIT_AS) of " +
+                                       std::to_string(limits.memory_bytes >> 20) + " MiB"
+                                 : "";
   if (r.signal != 0) {
-    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + strsignal(r.signal) + ")";
+    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + signal_name(r.signal) + ")";
     if (r.signal == SIGXCPU) what += ": CPU-time limit exceeded";
-    else if (limits.memory_bytes > 0 && (r.signal == SIGABRT || r.signal == SIGSEGV || r.signal == SIGKILL))
-      what += "; the memory limit is " + std::to_string(limits.memory_bytes >> 20) + " MiB";
-    return what + (tail.empty() ? "" : ": " + tail);
+    return what + memory + (tail.empty() ? "" : ": " + tail);
   }
   // The engine's exit status says what kind of error ended it (exit_code(ErrorKind)).
   if (r.exit_code == exit_code(ErrorKind::invalid_spec)) return "invalid spec: " + tail;
-  if (r.exit_code == exit_code(ErrorKind::resource)) return "refused (resources): " + tail;
-  return "run failed (exit " + std::to_string(r.exit_code) + "): " + tail;
+  if (r.exit_code == exit_code(ErrorKind::resource)) return "refused (resources)" + memory + ": " + tail;
+  return "run failed (exit " + std::to_string(r.exit_code) + ")" + memory + ": " + tail;
+}
+
+ExecOutcome JobExecutor::fail_or_retry(const Claim& claim, const std::string& error, const RunStats& stats, bool transient) {
+  if (!transient) {
+    store_.fail(claim, error, stats);
+    return ExecOutcome::failed;
+  }
+  const double backoff = std::min(300.0, config_.retry_backoff_s * std::pow(2.0, std::max(0, claim.attempt - 1)));
+  switch (store_.retry_or_fail(claim, error, stats, backoff)) {
+    case RetryResult::requeued: return ExecOutcome::retried;
+    case RetryResult::failed: return ExecOutcome::failed;
+    case RetryResult::lost: break;
+  }
+  return ExecOutcome::lost;
 }
 
 ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& stopping) {
@@ -188,8 +237,9 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   fs::create_directories(dir, ec);
   const std::string spec_path = dir + "/spec.json";
   if (auto written = write_file_atomic(spec_path, claim.spec.dump(2) + "\n"); !written) {
-    store_.fail(claim, written.errors().front().reason, {});
-    return ExecOutcome::failed;
+    const std::string why = written.errors().front().reason;
+    fs::remove_all(dir, ec);
+    return fail_or_retry(claim, why, {}, transient_io_error(why));
   }
   LaunchSpec launch;
   launch.argv = {config_.engine, "run", spec_path, "--out", dir + "/out"};
@@ -212,9 +262,8 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   const bool exited_ok = child.started && child.signal == 0 && child.exit_code == 0 && !child.timed_out &&
                          !child.output_overflow;
   if (!exited_ok) {
-    store_.fail(claim, describe_failure(child, config_.limits), stats);
     cleanup();
-    return ExecOutcome::failed;
+    return fail_or_retry(claim, describe_failure(child, config_.limits), stats, transient_failure(child));
   }
   json result = json::parse(child.out, nullptr, false);
   if (result.is_discarded() || !result.is_object()) {
@@ -228,9 +277,9 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   file.stats = stats;
   auto written = writer_.write(file);
   if (!written) {
-    store_.fail(claim, "cannot store the result: " + format_errors(written.errors()), stats);
+    const std::string why = "cannot store the result: " + format_errors(written.errors());
     cleanup();
-    return ExecOutcome::failed;
+    return fail_or_retry(claim, why, stats, transient_io_error(why));
   }
   ResultRecord record;
   record.summary = file.summary;

@@ -25,7 +25,16 @@ struct WorkerConfig {
   double heartbeat_s = 1.0;
   Limits limits{3600.0, 0.0, std::size_t(8) << 30};
   int threads_per_job = 1;     // OMP_NUM_THREADS of the children
+  double retry_backoff_s = 2.0; // a retried job waits this long before its 2nd attempt, twice that before its 3rd, ...
 };
+
+/// True for a failure another attempt may not repeat: the child was killed by a signal that came
+/// from outside (SIGKILL, SIGTERM, SIGINT, SIGHUP, SIGQUIT: an operator, the OOM killer), not by its
+/// own fault (SIGSEGV, SIGABRT: the engine is deterministic) nor by one of our limits.
+bool transient_failure(const ChildResult& r);
+
+/// True when an I/O error's text names ENOSPC, EIO or EDQUOT (the disk, not the job).
+bool transient_io_error(const std::string& reason);
 
 /// The summary kept in the store and shown in study listings: e_r, sum_F, sum_abs_F, F_analytical,
 /// nodes, pd_nodes, horizon, m, dx, gamma, timings.
@@ -42,11 +51,15 @@ ResultFile result_file_from_run(const json& result, const std::string& out_dir, 
 
 /// Why a child run failed, as stored in the job's error: could not start, a limit, a signal, or its
 /// exit status read with exit_code(ErrorKind) ("invalid spec: ...", "refused (resources): ...",
-/// "run failed (exit 1): ..."), followed by its last stderr lines (progress lines left out).
+/// "run failed (exit 1): ..."), followed by its last stderr lines (progress lines left out). A signal
+/// reads "killed by signal 9 (SIGKILL)"; the RLIMIT_AS limit is named only when an allocation
+/// failed (the engine's "out of memory" exit, or an uncaught std::bad_alloc).
 /// Shared by the local workers and the Slurm tasks.
 std::string describe_failure(const ChildResult& r, const Limits& limits);
 
-enum class ExecOutcome { succeeded, failed, lost, released };
+/// retried: a transient failure (transient_failure, transient_io_error) with attempts left; the job
+/// is queued again behind a backoff.
+enum class ExecOutcome { succeeded, failed, lost, released, retried };
 
 /// Runs one claimed job to its end.
 class JobExecutor {
@@ -61,6 +74,7 @@ class JobExecutor {
   ResultWriter& writer_;
   const Clock& clock_;
   WorkerConfig config_;
+  ExecOutcome fail_or_retry(const Claim& claim, const std::string& error, const RunStats& stats, bool transient);
 };
 
 /// N worker threads, each with its own store connection, plus a reaper that requeues jobs whose
