@@ -3,8 +3,13 @@
 #include <httplib.h>
 #include <openssl/crypto.h>
 
+#include <algorithm>
+#include <chrono>
+#include <mutex>
+#include <cctype>
 #include <cstdio>
 #include <fstream>
+#include <cmath>
 #include <optional>
 #include <regex>
 #include <sstream>
@@ -110,6 +115,65 @@ void send_problem(httplib::Response& res, const httplib::Request& req, int statu
   res.set_content(response_body(problem(status, title, detail, errors, req.path)), kProblemType);
 }
 
+/// The methods of every documented path (schemas/openapi.json, which Http.EveryOpenApiOperationHasARoute
+/// keeps equal to the routes): a known path asked with another method is a 405 naming them in Allow.
+class AllowedMethods {
+ public:
+  explicit AllowedMethods(const char* openapi) {
+    const json doc = json::parse(openapi, nullptr, false);
+    if (doc.is_discarded() || !doc.contains("paths") || !doc["paths"].is_object()) return;
+    for (const auto& [path, item] : doc["paths"].items()) {
+      std::string pattern;
+      for (std::size_t i = 0; i < path.size(); ++i) {
+        const char ch = path[i];
+        if (ch == '{') {
+          const auto close = path.find('}', i);
+          if (close == std::string::npos) break;
+          pattern += "[^/]+";
+          i = close;
+        } else if (std::string_view(".^$|()[]*+?\\").find(ch) != std::string_view::npos) {
+          pattern += '\\';
+          pattern += ch;
+        } else {
+          pattern += ch;
+        }
+      }
+      std::vector<std::string> methods;
+      for (const auto& [method, op] : item.items()) {
+        if (method == "parameters") continue;
+        std::string upper;
+        for (char c : method) upper += static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+        methods.push_back(upper);
+        if (upper == "GET") methods.push_back("HEAD");
+      }
+      routes_.push_back({std::regex(pattern), std::move(methods)});
+    }
+  }
+  /// The methods of the documented paths matching path, in a fixed order; empty when none does.
+  std::vector<std::string> of(const std::string& path) const {
+    std::vector<std::string> out;
+    for (const auto& [pattern, methods] : routes_) {
+      if (!std::regex_match(path, pattern)) continue;
+      for (const auto& m : methods)
+        if (std::find(out.begin(), out.end(), m) == out.end()) out.push_back(m);
+    }
+    static const std::vector<std::string> order = {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"};
+    std::sort(out.begin(), out.end(), [](const std::string& a, const std::string& b) {
+      return std::find(order.begin(), order.end(), a) < std::find(order.begin(), order.end(), b);
+    });
+    return out;
+  }
+
+ private:
+  std::vector<std::pair<std::regex, std::vector<std::string>>> routes_;
+};
+
+std::string join(const std::vector<std::string>& items, const char* sep) {
+  std::string out;
+  for (const auto& item : items) out += (out.empty() ? "" : sep) + item;
+  return out;
+}
+
 // What the error and exception handlers send when even building a problem document failed (the
 // status line still says which error it is).
 constexpr const char* kLastResortProblem =
@@ -163,6 +227,11 @@ struct HttpService::Impl {
   std::function<void()> on_submit;
   int workers;
   httplib::Server server;
+  AllowedMethods allowed{openapi_text()};
+  std::mutex probe_mutex;
+  bool probed = false;
+  std::chrono::steady_clock::time_point last_probe;
+  std::string last_failure;
   int port = -1;
 
   Impl(Store& s, HttpConfig c, std::function<void()> notify, int n)
@@ -215,14 +284,16 @@ struct HttpService::Impl {
       send_problem(res, req, 401, "Unauthorized", "this endpoint needs an Authorization: Bearer token");
       return httplib::Server::HandlerResponse::Handled;
     }
-    // The cancel endpoints take no body; `curl -X POST URL` sends no Content-Length, which
+    // The cancel and retry endpoints take no body; `curl -X POST URL` sends no Content-Length, which
     // cpp-httplib would refuse (400) when it tries to read a body, so they are answered here.
     if (req.method == "POST" && !req.has_header("Content-Length")) {
-      static const std::regex job_cancel(R"(/v1/jobs/([^/]+)/cancel)"), study_cancel(R"(/v1/studies/([^/]+)/cancel)");
+      static const std::regex job_cancel(R"(/v1/jobs/([^/]+)/cancel)"), study_cancel(R"(/v1/studies/([^/]+)/cancel)"),
+          study_retry(R"(/v1/studies/([^/]+)/retry)");
       std::smatch m;
       try {
         if (std::regex_match(req.path, m, job_cancel)) { cancel_job(req, res, m[1]); return httplib::Server::HandlerResponse::Handled; }
         if (std::regex_match(req.path, m, study_cancel)) { cancel_study(req, res, m[1]); return httplib::Server::HandlerResponse::Handled; }
+        if (std::regex_match(req.path, m, study_retry)) { retry_study(req, res, m[1]); return httplib::Server::HandlerResponse::Handled; }
       } catch (const std::exception& e) {
         send_problem(res, req, 503, "Store Unavailable", e.what());
         return httplib::Server::HandlerResponse::Handled;
@@ -300,8 +371,38 @@ struct HttpService::Impl {
     std::optional<StudyRow> study;
     if (id > 0) study = store.study(id);
     if (!study) return send_problem(res, req, 404, "Not Found", "no study " + ref);
-    const int n = store.cancel_study(study->id);
-    send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"counts", store.study_counts(study->id)}});
+    int kept = 0;
+    const int n = store.cancel_study(study->id, &kept);
+    send_json(res, 200, {{"id", study_ref(study->id)}, {"cancelled_jobs", n}, {"shared_jobs_kept", kept},
+                         {"counts", store.study_counts(study->id)}});
+  }
+
+  void retry_study(const httplib::Request& req, httplib::Response& res, const std::string& ref) {
+    const auto id = parse_ref(ref, 's');
+    std::optional<StudyRow> study;
+    if (id > 0) study = store.study(id);
+    if (!study) return send_problem(res, req, 404, "Not Found", "no study " + ref);
+    const int n = store.retry_failed_points(study->id, config.max_attempts);
+    if (n > 0 && on_submit) on_submit();
+    send_json(res, 200, {{"id", study_ref(study->id)}, {"retried_points", n}, {"counts", store.study_counts(study->id)}});
+  }
+
+  /// Whether the store and the data directory take writes ("" when they do), probed at most every
+  /// health_probe_s seconds: a health poller must not become a write load.
+  std::string write_failure() {
+    std::lock_guard lock(probe_mutex);
+    const auto now = std::chrono::steady_clock::now();
+    if (probed && now - last_probe < std::chrono::duration<double>(config.health_probe_s)) return last_failure;
+    std::string why = store.write_probe();
+    if (why.empty() && !config.db_path.empty()) {
+      const auto slash = config.db_path.rfind('/');
+      const std::string dir = slash == std::string::npos ? "." : config.db_path.substr(0, slash);
+      if (auto file = write_probe(dir + "/.health-probe"); !file.empty()) why = "the data directory cannot be written: " + file;
+    }
+    probed = true;
+    last_probe = now;
+    last_failure = why;
+    return why;
   }
 
   void routes() {
@@ -310,7 +411,10 @@ struct HttpService::Impl {
 
     server.Get("/v1/health", [this](const Request& req, Response& res) {
       if (!store.healthy()) return send_problem(res, req, 503, "Store Unavailable", "the job store cannot be reached");
-      send_json(res, 200, {{"status", "ok"}, {"store", "reachable"}, {"code_version", code_version()}, {"workers", workers}});
+      if (const std::string why = write_failure(); !why.empty())
+        return send_json(res, 503, {{"status", "degraded"}, {"store", "read-only"}, {"detail", why}, {"code_version", code_version()},
+                                    {"workers", workers}});
+      send_json(res, 200, {{"status", "ok"}, {"store", "writable"}, {"code_version", code_version()}, {"workers", workers}});
     });
 
     server.Get("/v1/schemas/spec", [](const Request&, Response& res) {
@@ -326,7 +430,7 @@ struct HttpService::Impl {
     server.Post("/v1/jobs", [this](const Request& req, Response& res) {
       json body;
       if (!read_json_body(req, res, body)) return;
-      auto submitted = submit_job(store, body, flag(req, "force"));
+      auto submitted = submit_job(store, body, flag(req, "force"), config.max_attempts);
       if (!submitted) {
         const int status = http_status(submitted.errors().front().kind);
         return send_problem(res, req, status, status == 422 ? "Invalid Spec" : "Internal Error", format_errors(submitted.errors()),
@@ -398,7 +502,7 @@ struct HttpService::Impl {
     server.Post("/v1/studies", [this](const Request& req, Response& res) {
       json body;
       if (!read_json_body(req, res, body)) return;
-      auto submitted = submit_study(store, body, flag(req, "force"));
+      auto submitted = submit_study(store, body, flag(req, "force"), config.max_attempts);
       if (!submitted) {
         const int status = http_status(submitted.errors().front().kind);
         return send_problem(res, req, status, status == 422 ? "Invalid Study" : "Internal Error", format_errors(submitted.errors()),
@@ -414,11 +518,24 @@ struct HttpService::Impl {
     server.Get(R"(/v1/studies/([^/]+))", [this](const Request& req, Response& res) {
       auto study = find_study(req, res);
       if (!study) return;
-      const auto points = store.study_points(study->id);
+      // ?offset=&limit= page the points; counts and done are always the whole study's.
+      std::int64_t offset = 0, limit = -1;
+      if (req.has_param("offset")) {
+        offset = parse_ref(req.get_param_value("offset"), 'x');
+        if (offset < 0 || (offset == 0 && req.get_param_value("offset") != "0"))
+          return send_problem(res, req, 400, "Bad Query", "offset must be a whole number, 0 or more", {{"/offset", "not a whole number"}});
+      }
+      if (req.has_param("limit")) {
+        limit = parse_ref(req.get_param_value("limit"), 'x');
+        if (limit < 1 || limit > 10000)
+          return send_problem(res, req, 400, "Bad Query", "limit must be 1 to 10000", {{"/limit", "out of range"}});
+      }
+      const auto points = store.study_points(study->id, offset, limit);
+      const StatusCounts counts = store.study_counts(study->id);
+      int total = 0;
+      for (const auto& [name, n] : counts) total += n;
       json list = json::array();
-      StatusCounts counts = zero_counts();
       for (const auto& p : points) {
-        ++counts[to_string(p.job.status)];
         json v = {{"point", p.point}, {"values", p.values}, {"job", job_ref(p.job.id)}, {"status", to_string(p.job.status)},
                   {"progress", p.job.progress}};
         if (p.result) {
@@ -431,9 +548,16 @@ struct HttpService::Impl {
         list.push_back(v);
       }
       const bool done = all_final(counts);
-      send_json(res, 200, {{"id", study_ref(study->id)}, {"name", study_text(study->doc, "name")}, {"mode", study->mode},
-                           {"counts", counts}, {"done", done}, {"points", list},
-                           {"links", {{"report", "/v1/studies/" + study_ref(study->id) + "/report"}}}});
+      json body = {{"id", study_ref(study->id)}, {"name", study_text(study->doc, "name")}, {"mode", study->mode},
+                   {"counts", counts}, {"done", done}, {"total_points", total}, {"points", list},
+                   {"links", {{"report", "/v1/studies/" + study_ref(study->id) + "/report"}}}};
+      if (limit >= 0 || offset > 0) {
+        body["offset"] = offset;
+        body["limit"] = limit;
+        const std::int64_t next = offset + static_cast<std::int64_t>(list.size());
+        body["next_offset"] = limit >= 0 && next < total ? json(next) : json();
+      }
+      send_json(res, 200, body);
     });
 
     server.Get(R"(/v1/studies/([^/]+)/report)", [this](const Request& req, Response& res) {
@@ -452,6 +576,7 @@ struct HttpService::Impl {
     });
 
     server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_study(req, res, req.matches[1]); });
+    server.Post(R"(/v1/studies/([^/]+)/retry)", [this](const Request& req, Response& res) { retry_study(req, res, req.matches[1]); });
 
     // The dashboard: web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
     register_web_routes(server, store);
@@ -459,14 +584,37 @@ struct HttpService::Impl {
 
   void install() {
     server.set_payload_max_length(config.max_body);
-    server.set_keep_alive_max_count(20);
-    server.set_read_timeout(10, 0);
+    // A pool sized for pollers: every open connection (keep-alive included) holds a thread while it
+    // is read, so slow or idle clients must not be able to take them all from /v1/health.
+    const auto threads = static_cast<std::size_t>(std::max(1, config.threads));
+    server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+    const auto seconds = [](double s, auto&& set) {
+      const double t = std::max(0.001, s);
+      set(static_cast<time_t>(t), static_cast<time_t>((t - std::floor(t)) * 1e6));
+    };
+    seconds(config.read_timeout_s, [this](time_t s, time_t us) { server.set_read_timeout(s, us); });
+    seconds(config.write_timeout_s, [this](time_t s, time_t us) { server.set_write_timeout(s, us); });
+    server.set_keep_alive_timeout(std::max(1, config.keep_alive_timeout_s));
+    server.set_keep_alive_max_count(static_cast<std::size_t>(std::max(1, config.keep_alive_max)));
     server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });
     // cpp-httplib calls both handlers outside its own try blocks: an exception escaping either
     // ends the process, so neither may throw.
-    server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+    server.set_error_handler([this](const httplib::Request& req, httplib::Response& res) {
       try {
         if (!res.body.empty()) return;
+        if (res.status == 404) {
+          // A documented path asked with a method it does not have: 405 naming the ones it has.
+          const auto methods = allowed.of(req.path);
+          if (!methods.empty()) {
+            res.status = 405;
+            res.set_header("Allow", join(methods, ", "));
+            res.set_content(response_body(problem(405, "Method Not Allowed",
+                                                  req.method + " is not allowed on " + req.path + "; allowed: " + join(methods, ", "),
+                                                  {}, req.path)),
+                            kProblemType);
+            return;
+          }
+        }
         const std::string title = res.status == 400 ? "Bad Request" : res.status == 404 ? "Not Found"
                                   : res.status == 405 ? "Method Not Allowed" : res.status == 413 ? "Payload Too Large"
                                   : res.status == 414 ? "URI Too Long" : "Error";

@@ -26,6 +26,15 @@ struct HttpConfig {
   std::size_t max_body = 4u << 20;
   std::string token;                  // empty: no authentication
   std::string db_path;                // the store file, for /v1/baselines and /v1/comparisons (empty: 503)
+  // Connections (cpp-httplib 0.11.4 applies the read time-out to every read of the request line,
+  // headers and body, not to the whole request; a connection holds one thread while it is read).
+  int threads = 64;                   // connection threads (--http-threads); slow clients each hold one
+  double read_timeout_s = 5.0;        // a connection that sends nothing for this long is closed
+  double write_timeout_s = 5.0;       // a peer that reads nothing for this long is dropped
+  int keep_alive_timeout_s = 5;       // an idle keep-alive connection is closed after this (>= 1)
+  int keep_alive_max = 100;           // requests per connection; the last answer says Connection: close
+  int max_attempts = 3;               // attempts of a job (lease expiries, killed children, ENOSPC/EIO)
+  double health_probe_s = 2.0;        // /v1/health writes to the store (and DIR) at most this often
 };
 
 /// Problem document (RFC 9457).
