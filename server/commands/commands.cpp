@@ -37,6 +37,8 @@ struct CommonOptions {
   double job_timeout_s = 3600.0;
   double job_memory_mb = 8192.0;
   int threads_per_job = 1;
+  int max_attempts = 3;
+  double retry_backoff_s = 2.0;
 
   void add(CLI::App* cmd) {
     cmd->add_option("--data", data, "data directory (SQLite store, HDF5 results)")->capture_default_str();
@@ -50,6 +52,11 @@ struct CommonOptions {
         ->capture_default_str()->check(CLI::Range(16.0, 1e7));
     cmd->add_option("--threads-per-job", threads_per_job, "OMP_NUM_THREADS of each job")->capture_default_str()
         ->check(CLI::Range(1, 256));
+    cmd->add_option("--max-attempts", max_attempts,
+                    "attempts of a new job: a child killed from outside (SIGKILL, SIGTERM), ENOSPC/EIO or an expired lease is retried")
+        ->capture_default_str()->check(CLI::Range(1, 100));
+    cmd->add_option("--retry-backoff", retry_backoff_s, "seconds before the 2nd attempt of a retried job (doubled for each further one)")
+        ->capture_default_str()->check(CLI::Range(0.0, 3600.0));
   }
 
   WorkerConfig worker_config(const DataDir& dir) const {
@@ -65,6 +72,7 @@ struct CommonOptions {
     c.limits.memory_bytes = 0;  // ASan reserves terabytes of address space: RLIMIT_AS would stop every child
 #endif
     c.threads_per_job = threads_per_job;
+    c.retry_backoff_s = retry_backoff_s;
     return c;
   }
 };
@@ -77,8 +85,13 @@ std::string owner_prefix() {
 }
 
 int print_errors(const std::vector<Error>& errors, const std::string& what) {
-  for (const auto& e : errors)
-    std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(document)" : e.pointer.c_str(), e.reason.c_str());
+  for (const auto& e : errors) {
+    // Errors of the data directory and the machine name no document: one plain line.
+    if (e.pointer.empty() && (e.kind == ErrorKind::io || e.kind == ErrorKind::resource))
+      std::fprintf(stderr, "ccmpd: %s: %s\n", what.c_str(), e.reason.c_str());
+    else
+      std::fprintf(stderr, "ccmpd: %s: %s: %s\n", what.c_str(), e.pointer.empty() ? "(document)" : e.pointer.c_str(), e.reason.c_str());
+  }
   return errors.empty() ? exit_failed : exit_code(errors.front().kind);
 }
 
@@ -101,6 +114,18 @@ struct Instance {
     auto s = Store::open(dir->db_path(), clock);
     if (!s) return s.errors();
     store = std::move(*s);
+    // A store that opens but cannot be written (a full disk, say) is refused here in one line.
+    if (const std::string why = store->write_probe(); !why.empty())
+      return {Error{"", "the store " + dir->db_path() + " cannot be written: " + why, ErrorKind::io}};
+    try {
+      recover(o);
+    } catch (const std::exception& e) {
+      return {Error{"", std::string("cannot recover the data directory: ") + e.what(), ErrorKind::io}};
+    }
+    return {};
+  }
+
+  void recover(const CommonOptions& o) {
     dir->remove_orphan_results(store->result_paths());
     owner = owner_prefix();
     // The lock proves no other process works on DIR: leases of earlier owners are over.
@@ -110,7 +135,6 @@ struct Instance {
       std::fprintf(stderr, "ccmpd: recovered %d interrupted job(s) from a previous run (requeued)\n", requeued);
     writer = std::make_unique<Hdf5ResultWriter>(dir->results_dir());
     pool = std::make_unique<WorkerPool>(dir->db_path(), launcher, *writer, clock, o.worker_config(*dir), o.workers, owner);
-    return {};
   }
 };
 
@@ -124,6 +148,16 @@ class Commands final : public ServiceCommands {
     serve_->add_option("--token-file", token_file_, "file holding a bearer token; POST endpoints then need Authorization: Bearer");
     serve_->add_option("--max-body", max_body_, "largest request body in bytes")->capture_default_str();
     serve_->add_option("--port-file", port_file_, "write the bound port into this file once listening");
+    serve_->add_option("--http-threads", http_threads_,
+                       "connection threads: each open connection (a slow or idle keep-alive client too) holds one while it is read")
+        ->capture_default_str()->check(CLI::Range(4, 4096));
+    serve_->add_option("--http-read-timeout", http_read_timeout_,
+                       "seconds a connection may send nothing (request line, headers, body) before it is closed")
+        ->capture_default_str()->check(CLI::Range(0.1, 3600.0));
+    serve_->add_option("--keep-alive-timeout", keep_alive_timeout_, "seconds an idle keep-alive connection stays open")
+        ->capture_default_str()->check(CLI::Range(1, 3600));
+    serve_->add_option("--keep-alive-max", keep_alive_max_, "requests per connection before the server closes it")
+        ->capture_default_str()->check(CLI::Range(1, 100000));
     serve_common_.add(serve_);
     serve_->add_option("--executor", executor_, "where jobs run: local child processes, or Slurm job arrays (docs/nightly.md)")
         ->capture_default_str()->check(CLI::IsMember({"local", "slurm"}));
@@ -133,6 +167,7 @@ class Commands final : public ServiceCommands {
     study_->add_option("study", study_path_, "study file (JSON: base, sweep, mode)")->required();
     study_->add_option("--format", format_, "report format")->capture_default_str()->check(CLI::IsMember({"json", "csv"}));
     study_->add_flag("--force", force_, "run every point again even if an equal job already succeeded in DIR");
+    study_->add_flag("--retry-failed", retry_failed_, "run the failed points of an earlier run of this study again (only those)");
     study_->add_flag("-q,--quiet", quiet_, "no progress bar");
     study_common_.add(study_);
   }
@@ -147,6 +182,12 @@ class Commands final : public ServiceCommands {
     http.bind = bind_;
     http.port = port_;
     http.max_body = max_body_;
+    http.threads = http_threads_;
+    http.read_timeout_s = http_read_timeout_;
+    http.write_timeout_s = http_read_timeout_;
+    http.keep_alive_timeout_s = keep_alive_timeout_;
+    http.keep_alive_max = keep_alive_max_;
+    http.max_attempts = serve_common_.max_attempts;
     if (!token_file_.empty()) {
       const auto text = read_file(token_file_);
       std::string token = text.value_or(std::string());
@@ -242,9 +283,13 @@ class Commands final : public ServiceCommands {
     ::signal(SIGPIPE, SIG_IGN);
     Instance inst;
     if (auto errors = inst.open(study_common_); !errors.empty()) return print_errors(errors, "study");
-    auto submitted = submit_study(*inst.store, doc, force_);
+    auto submitted = submit_study(*inst.store, doc, force_, study_common_.max_attempts);
     if (!submitted) return print_errors(submitted.errors(), "invalid study " + study_path_);
     const auto id = submitted->id;
+    if (retry_failed_ && submitted->existing) {
+      const int n = inst.store->retry_failed_points(id, study_common_.max_attempts);
+      if (!quiet_) std::fprintf(stderr, "ccmpd: study: running %d failed point(s) again\n", n);
+    }
     inst.pool->start();
     const bool tty = ::isatty(2) == 1;
     std::string last_line;
@@ -310,7 +355,9 @@ class Commands final : public ServiceCommands {
   std::string executor_ = "local";
   SlurmOptions slurm_;
   std::string study_path_, format_ = "json";
-  bool force_ = false, quiet_ = false;
+  bool force_ = false, quiet_ = false, retry_failed_ = false;
+  int http_threads_ = 64, keep_alive_timeout_ = 5, keep_alive_max_ = 100;
+  double http_read_timeout_ = 5.0;
 };
 
 }  // namespace
