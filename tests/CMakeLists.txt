@@ -38,6 +38,7 @@ add_executable(ccmpd_service_tests
   unit/test_launcher.cpp
   unit/test_h5_result.cpp
   service/test_http.cpp
+  service/test_hardening.cpp
 )
 target_link_libraries(ccmpd_service_tests PRIVATE ccmpd_server ccmpd_solver PkgConfig::HTTPLIB GTest::gtest_main)
 target_include_directories(ccmpd_service_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/service)

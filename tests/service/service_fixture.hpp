@@ -25,6 +25,12 @@ struct ServiceOptions {
   std::string token;
   std::size_t max_body = 1u << 20;
   std::string owner = "test";  // worker lease owner prefix
+  // Connection handling and health (server::HttpConfig's defaults unless a test shortens them).
+  int http_threads = server::HttpConfig{}.threads;
+  double read_timeout_s = server::HttpConfig{}.read_timeout_s;
+  int keep_alive_timeout_s = server::HttpConfig{}.keep_alive_timeout_s;
+  int keep_alive_max = server::HttpConfig{}.keep_alive_max;
+  double health_probe_s = server::HttpConfig{}.health_probe_s;
 };
 
 /// Children run the real engine with a short lease and heartbeat and generous limits.
@@ -57,6 +63,11 @@ class InProcessService {
     hc.port = 0;
     hc.token = o.token;
     hc.max_body = o.max_body;
+    hc.threads = o.http_threads;
+    hc.read_timeout_s = o.read_timeout_s;
+    hc.keep_alive_timeout_s = o.keep_alive_timeout_s;
+    hc.keep_alive_max = o.keep_alive_max;
+    hc.health_probe_s = o.health_probe_s;
     http_ = std::make_unique<HttpService>(*store_, hc, [this] { if (pool_) pool_->notify(); }, o.worker_count);
     port_ = http_->bind();
     if (pool_ && o.start_workers) pool_->start();

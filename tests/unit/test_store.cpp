@@ -2,6 +2,9 @@
 // cancel, listing with a cursor, and persistence across reopen.
 #include <gtest/gtest.h>
 
+#include <chrono>
+#include <cstdio>
+
 #include "store/clock.hpp"
 #include "studies/report.hpp"
 #include "service/test_support.hpp"
@@ -253,3 +256,97 @@ TEST(StorePersistence, StateSurvivesReopen) {
   EXPECT_EQ((*s)->result(id)->summary["e_r"][0], 0.7);
   EXPECT_TRUE((*s)->healthy());
 }
+
+// A job deduplicated into two studies is shared: cancelling one study cancels only the jobs no
+// other (not cancelled) study needs; cancelling the other then cancels the rest.
+TEST_F(StoreTest, CancellingAStudyKeepsTheJobsAnotherStudyShares) {
+  std::vector<StudyPointInput> a = {{{{"/x", 0}}, job_with("p0")}, {{{"/x", 1}}, job_with("p1")}};
+  std::vector<StudyPointInput> b = {{{{"/x", 1}}, job_with("p1")}, {{{"/x", 2}}, job_with("p2")}};
+  const auto sa = store->submit_study("study-a", {{"mode", "zip"}}, "zip", a, false);
+  const auto sb = store->submit_study("study-b", {{"mode", "zip"}}, "zip", b, false);
+  const auto pa = store->study_points(sa.id), pb = store->study_points(sb.id);
+  ASSERT_EQ(pa[1].job.id, pb[0].job.id);  // p1 is one job in both
+  int kept = -1;
+  EXPECT_EQ(store->cancel_study(sa.id, &kept), 1);
+  EXPECT_EQ(kept, 1);
+  EXPECT_EQ(store->job(pa[0].job.id)->status, JobStatus::cancelled);
+  EXPECT_EQ(store->job(pa[1].job.id)->status, JobStatus::queued);  // study b still needs it
+  EXPECT_EQ(store->study_counts(sb.id)["queued"], 2);
+  EXPECT_EQ(store->cancel_study(sb.id, &kept), 2);
+  EXPECT_EQ(kept, 0);
+  EXPECT_EQ(store->job(pa[1].job.id)->status, JobStatus::cancelled);
+  EXPECT_EQ(store->study_counts(sb.id)["cancelled"], 2);
+  // A running shared job keeps running for the other study, and its attempt too.
+  std::vector<StudyPointInput> c = {{{{"/x", 3}}, job_with("p3")}};
+  const auto sc = store->submit_study("study-c", {{"mode", "zip"}}, "zip", c, false);
+  const auto sd = store->submit_study("study-d", {{"mode", "zip"}}, "zip", c, false);
+  auto claim = store->claim("w", 30);
+  ASSERT_TRUE(claim);
+  EXPECT_EQ(store->cancel_study(sc.id), 0);
+  EXPECT_TRUE(store->heartbeat(*claim, 30, 0.5, "x"));
+  EXPECT_EQ(store->cancel_study(sd.id), 1);
+  EXPECT_FALSE(store->heartbeat(*claim, 30, 0.5, "x"));
+  EXPECT_EQ(store->attempts(claim->job_id)[0]["outcome"], "cancelled");
+}
+
+// Cancelling a study of 10,000 points is one transaction: well under 2 s.
+TEST_F(StoreTest, CancellingALargeStudyIsOneQuickTransaction) {
+  std::vector<StudyPointInput> points;
+  for (int i = 0; i < 10000; ++i) points.push_back({{{"/x", i}}, job_with("big" + std::to_string(i))});
+  const auto s = store->submit_study("big", {{"mode", "zip"}}, "zip", points, false);
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(store->claim("w", 30));
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(store->cancel_study(s.id), 10000);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("cancel_study of 10000 points (3 running): %.3f s\n", took);
+  EXPECT_LT(took, 2.0);
+  EXPECT_EQ(store->study_counts(s.id)["cancelled"], 10000);
+  const auto page = store->study_points(s.id, 9998, 10);
+  ASSERT_EQ(page.size(), 2u);
+  EXPECT_EQ(page[0].point, 9998);
+}
+
+// A transient failure requeues the job behind a backoff (not claimable before it ends) while
+// attempts are left, and fails it with the reason once they are spent.
+TEST_F(StoreTest, RetryOrFailRequeuesBehindABackoffUntilAttemptsAreSpent) {
+  const auto j = store->submit_job(job_with("r"), false, 2);
+  auto first = store->claim("w", 30);
+  ASSERT_TRUE(first);
+  EXPECT_EQ(store->retry_or_fail(*first, "killed by signal 9 (SIGKILL)", {}, 5.0), RetryResult::requeued);
+  auto job = store->job(j.id);
+  EXPECT_EQ(job->status, JobStatus::queued);
+  EXPECT_EQ(job->error, "attempt 1 of 2: killed by signal 9 (SIGKILL)");
+  EXPECT_FALSE(store->claim("w", 30));  // backoff
+  clock.advance(5.1);
+  auto second = store->claim("w", 30);
+  ASSERT_TRUE(second);
+  EXPECT_EQ(second->attempt, 2);
+  EXPECT_EQ(store->retry_or_fail(*first, "late", {}, 0), RetryResult::lost);  // the old attempt's lease is gone
+  EXPECT_EQ(store->retry_or_fail(*second, "No space left on device (ENOSPC)", {}, 5.0), RetryResult::failed);
+  job = store->job(j.id);
+  EXPECT_EQ(job->status, JobStatus::failed);
+  EXPECT_EQ(job->error, "No space left on device (ENOSPC) (on every one of 2 attempts)");
+  const auto attempts = store->attempts(j.id);
+  ASSERT_EQ(attempts.size(), 2u);
+  EXPECT_EQ(attempts[0]["outcome"], "retried");
+  EXPECT_EQ(attempts[1]["outcome"], "failed");
+}
+
+TEST_F(StoreTest, RetryFailedPointsGivesOnlyThoseANewJob) {
+  std::vector<StudyPointInput> points = {{{{"/x", 0}}, job_with("f0")}, {{{"/x", 1}}, job_with("f1")}};
+  const auto s = store->submit_study("retry", {{"mode", "zip"}}, "zip", points, false);
+  auto claim = store->claim("w", 30);
+  ASSERT_TRUE(claim);
+  ASSERT_TRUE(store->fail(*claim, "boom", {}));
+  const auto before = store->study_points(s.id);
+  EXPECT_EQ(store->retry_failed_points(s.id), 1);
+  const auto after = store->study_points(s.id);
+  EXPECT_NE(after[0].job.id, before[0].job.id);
+  EXPECT_EQ(after[0].job.status, JobStatus::queued);
+  EXPECT_EQ(after[0].job.spec_hash, before[0].job.spec_hash);
+  EXPECT_EQ(after[1].job.id, before[1].job.id);
+  EXPECT_EQ(store->job(before[0].job.id)->status, JobStatus::failed);
+  EXPECT_EQ(store->retry_failed_points(s.id), 0);
+}
+
+TEST_F(StoreTest, WriteProbeCommits) { EXPECT_EQ(store->write_probe(), ""); }

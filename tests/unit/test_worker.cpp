@@ -2,6 +2,7 @@
 // failure, cancel and lost lease.
 #include <gtest/gtest.h>
 
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -32,7 +33,13 @@ class FakeWriter final : public ResultWriter {
   std::vector<ResultFile> files;
   std::vector<std::string> discarded;
   std::function<void()> on_write;
+  std::vector<std::string> failures;  // the next writes fail with these reasons, in turn
   ccmpd::Outcome<std::string> write(const ResultFile& f) override {
+    if (!failures.empty()) {
+      const std::string why = failures.front();
+      failures.erase(failures.begin());
+      return ccmpd::Error{"", why, ccmpd::ErrorKind::io};
+    }
     files.push_back(f);
     if (on_write) on_write();
     return std::string("/results/j" + std::to_string(f.job_id) + ".h5");
@@ -262,4 +269,93 @@ TEST_F(WorkerTest, ShutdownReleasesTheJob) {
   EXPECT_EQ(run_one(), ExecOutcome::released);
   EXPECT_EQ(store->job(job_id)->status, JobStatus::queued);
   EXPECT_EQ(store->job(job_id)->attempts, 0);
+}
+
+// A child killed from outside (kill -9 by an operator, the OOM killer) is retried with backoff up
+// to max_attempts; the reason says what happened and names no memory limit (no allocation failed).
+TEST_F(WorkerTest, AChildKilledFromOutsideIsRetriedWithBackoff) {
+  config.limits.memory_bytes = std::size_t(512) << 20;
+  config.retry_backoff_s = 4.0;
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    ChildResult r = exited(-1, "");
+    r.signal = SIGKILL;
+    return r;
+  };
+  JobExecutor exec(*store, launcher, writer, clock, config);
+  auto claim = store->claim("w", 30);
+  ASSERT_TRUE(claim);
+  EXPECT_EQ(exec.execute(*claim, stopping), ExecOutcome::retried);
+  auto job = store->job(job_id);
+  EXPECT_EQ(job->status, JobStatus::queued);
+  EXPECT_EQ(job->error, "attempt 1 of 3: killed by signal 9 (SIGKILL)");
+  EXPECT_FALSE(store->claim("w", 30)) << "claimed again before the backoff of 4 s";
+  clock.advance(4.1);
+  claim = store->claim("w", 30);
+  ASSERT_TRUE(claim);
+  EXPECT_EQ(exec.execute(*claim, stopping), ExecOutcome::retried);
+  clock.advance(4.1);
+  EXPECT_FALSE(store->claim("w", 30)) << "the second backoff is twice the first";
+  clock.advance(4.0);
+  claim = store->claim("w", 30);
+  ASSERT_TRUE(claim);
+  EXPECT_EQ(claim->attempt, 3);
+  EXPECT_EQ(exec.execute(*claim, stopping), ExecOutcome::failed);
+  job = store->job(job_id);
+  EXPECT_EQ(job->status, JobStatus::failed);
+  EXPECT_EQ(job->error, "killed by signal 9 (SIGKILL) (on every one of 3 attempts)");
+  EXPECT_EQ(job->error.find("memory"), std::string::npos);
+  EXPECT_EQ(job->error.find("RLIMIT"), std::string::npos);
+  EXPECT_EQ(launcher.launched.size(), 3u);
+}
+
+// ENOSPC while storing the result is the disk's fault, not the job's: retried, and the next
+// attempt stores its result.
+TEST_F(WorkerTest, NoSpaceWhileStoringTheResultIsRetried) {
+  config.retry_backoff_s = 0.0;
+  writer.failures = {"HDF5: cannot write /result: No space left on device (ENOSPC)"};
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) { return exited(0, kResult); };
+  EXPECT_EQ(run_one(), ExecOutcome::retried);
+  auto job = store->job(job_id);
+  EXPECT_EQ(job->status, JobStatus::queued);
+  EXPECT_NE(job->error.find("No space left on device (ENOSPC)"), std::string::npos) << job->error;
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+  EXPECT_EQ(store->job(job_id)->status, JobStatus::succeeded);
+  const auto attempts = store->attempts(job_id);
+  ASSERT_EQ(attempts.size(), 2u);
+  EXPECT_EQ(attempts[0]["outcome"], "retried");
+  EXPECT_EQ(attempts[1]["outcome"], "succeeded");
+  // Another I/O error (not the disk) is the job's: it fails at once.
+  const auto other = store->submit_job(NewJob{"h3", {{"scene", "bar1d"}}, "bar1d"}, false).id;
+  writer.failures = {"HDF5: cannot create /summary"};
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_EQ(store->job(other)->status, JobStatus::failed);
+}
+
+// The RLIMIT_AS limit is named only when an allocation failed: the engine's "out of memory" exit
+// or an escaped std::bad_alloc; a SIGKILL or SIGSEGV does not mention it.
+TEST(WorkerFailure, TheMemoryLimitIsNamedOnlyWhenAnAllocationFailed) {
+  Limits limits;
+  limits.memory_bytes = std::size_t(256) << 20;
+  ChildResult killed = exited(-1, "");
+  killed.signal = SIGKILL;
+  EXPECT_EQ(describe_failure(killed, limits), "killed by signal 9 (SIGKILL)");
+  EXPECT_TRUE(transient_failure(killed));
+  ChildResult segv = exited(-1, "");
+  segv.signal = SIGSEGV;
+  EXPECT_EQ(describe_failure(segv, limits), "killed by signal 11 (SIGSEGV)");
+  EXPECT_FALSE(transient_failure(segv));
+  const ChildResult oom = exited(ccmpd::exit_code(ccmpd::ErrorKind::resource), "", "ccmpd: run failed: out of memory\n");
+  const std::string why = describe_failure(oom, limits);
+  EXPECT_NE(why.find("RLIMIT_AS"), std::string::npos) << why;
+  EXPECT_NE(why.find("256 MiB"), std::string::npos) << why;
+  EXPECT_EQ(why.rfind("refused (resources)", 0), 0u) << why;
+  EXPECT_FALSE(transient_failure(oom));
+  ChildResult escaped = exited(-1, "", "terminate called after throwing an instance of 'std::bad_alloc'\n");
+  escaped.signal = SIGABRT;
+  EXPECT_NE(describe_failure(escaped, limits).find("RLIMIT_AS"), std::string::npos);
+  const ChildResult refused = exited(ccmpd::exit_code(ccmpd::ErrorKind::resource), "", "ccmpd: refused: needs 9 GiB\n");
+  EXPECT_EQ(describe_failure(refused, limits).find("RLIMIT"), std::string::npos);
+  EXPECT_TRUE(transient_io_error("cannot store the result: x: No space left on device (ENOSPC)"));
+  EXPECT_TRUE(transient_io_error("write failed: Input/output error"));
+  EXPECT_FALSE(transient_io_error("HDF5: cannot create /summary"));
 }

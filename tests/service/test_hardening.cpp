@@ -1,0 +1,431 @@
+// Service hardening: connection handling (slow-loris clients, keep-alive bounds), 405 with Allow,
+// static files, a degraded store in /v1/health, paged study points, retries of failed points, the
+// data-directory lock, and `ccmpd serve` on a data directory it cannot write.
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "service_fixture.hpp"
+#include "studies/service.hpp"
+#include "store/store.hpp"
+#include "test_support.hpp"
+
+using namespace ccmpd::server;
+using ccmpd::test::TempDir;
+using nlohmann::json;
+
+namespace {
+
+using Options = ccmpd::test::ServiceOptions;
+using TestServer = ccmpd::test::InProcessService;
+using Steady = std::chrono::steady_clock;
+
+Options opts_no_workers() {
+  Options o;
+  o.start_workers = false;
+  return o;
+}
+
+double seconds_since(Steady::time_point t0) { return std::chrono::duration<double>(Steady::now() - t0).count(); }
+
+/// A connected TCP socket to 127.0.0.1:port (-1 on failure) with a receive time-out.
+int connect_to(int port, double recv_timeout_s = 10.0) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  timeval tv{static_cast<time_t>(recv_timeout_s), static_cast<suseconds_t>((recv_timeout_s - static_cast<time_t>(recv_timeout_s)) * 1e6)};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  return fd;
+}
+
+void send_all(int fd, const std::string& bytes) {
+  for (std::size_t off = 0; off < bytes.size();) {
+    const ssize_t n = ::send(fd, bytes.data() + off, bytes.size() - off, MSG_NOSIGNAL);
+    if (n <= 0) return;
+    off += static_cast<std::size_t>(n);
+  }
+}
+
+/// Reads one answer (head + Content-Length body) from a keep-alive connection; "" when closed.
+std::string read_answer(int fd) {
+  std::string in;
+  char buf[4096];
+  std::size_t need = std::string::npos;
+  while (true) {
+    const auto head_end = in.find("\r\n\r\n");
+    if (head_end != std::string::npos && need == std::string::npos) {
+      const auto k = in.find("Content-Length: ");
+      need = head_end + 4 + (k != std::string::npos && k < head_end ? std::stoul(in.substr(k + 16)) : 0);
+    }
+    if (need != std::string::npos && in.size() >= need) return in;
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) return in;
+    in.append(buf, static_cast<std::size_t>(n));
+  }
+}
+
+/// Seconds until the server closes fd (recv returns 0), or -1 when it is still open after limit_s.
+double seconds_until_closed(int fd, double limit_s) {
+  const auto t0 = Steady::now();
+  char buf[256];
+  while (seconds_since(t0) < limit_s) {
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n == 0) return seconds_since(t0);
+    if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) return seconds_since(t0);  // reset
+  }
+  return -1.0;
+}
+
+std::string header_of(const httplib::Result& r, const char* name) { return r ? r->get_header_value(name) : std::string(); }
+
+json table3() { return ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json")); }
+
+}  // namespace
+
+// Slow-loris: clients that open a connection, send part of a request line and never finish hold a
+// connection thread each. With a pool sized for pollers (64 by default) health still answers at
+// once, and each such connection is closed when it has sent nothing for the read time-out.
+TEST(Http, SlowLorisConnectionsDoNotStarveHealth) {
+  Options o;
+  o.start_workers = false;
+  o.read_timeout_s = 2.0;
+  TestServer s(o);
+  std::vector<int> loris;
+  for (int i = 0; i < 24; ++i) {
+    const int fd = connect_to(s.port(), 0.2);
+    ASSERT_GE(fd, 0);
+    send_all(fd, "GET /v1/health HTT");
+    loris.push_back(fd);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // every one of them is being read
+  httplib::Client c("127.0.0.1", s.port());
+  c.set_connection_timeout(2, 0);
+  c.set_read_timeout(2, 0);
+  const auto t0 = Steady::now();
+  auto health = c.Get("/v1/health");
+  const double took = seconds_since(t0);
+  ASSERT_TRUE(health) << "no answer within 2 s while 24 slow-loris connections are open";
+  EXPECT_EQ(health->status, 200);
+  EXPECT_LT(took, 2.0);
+  // A connection that stopped sending is closed after the read time-out (2 s), not kept forever.
+  const double closed_after = seconds_until_closed(loris.front(), 8.0);
+  EXPECT_GE(closed_after, 0.0) << "a slow-loris connection was still open 8 s later";
+  EXPECT_LT(closed_after, 6.0);
+  for (int fd : loris) ::close(fd);
+}
+
+// Keep-alive is bounded: an idle keep-alive connection is closed after the idle time-out, and a
+// connection serves at most keep_alive_max requests (the last answer says Connection: close).
+TEST(Http, KeepAliveIsBoundedInTimeAndRequests) {
+  Options o;
+  o.start_workers = false;
+  o.keep_alive_timeout_s = 1;
+  o.keep_alive_max = 3;
+  TestServer s(o);
+  const std::string get = "GET /v1/health HTTP/1.1\r\nHost: t\r\n\r\n";
+  {
+    const int fd = connect_to(s.port(), 0.2);
+    ASSERT_GE(fd, 0);
+    send_all(fd, get);
+    const std::string first = read_answer(fd);
+    ASSERT_EQ(first.rfind("HTTP/1.1 200", 0), 0u) << first;
+    EXPECT_EQ(first.find("Connection: close"), std::string::npos);
+    const double closed_after = seconds_until_closed(fd, 6.0);
+    EXPECT_GE(closed_after, 0.0) << "an idle keep-alive connection was still open 6 s later";
+    EXPECT_LT(closed_after, 4.0);
+    ::close(fd);
+  }
+  {
+    const int fd = connect_to(s.port(), 5.0);
+    ASSERT_GE(fd, 0);
+    std::vector<std::string> answers;
+    for (int i = 0; i < 3; ++i) {
+      send_all(fd, get);
+      answers.push_back(read_answer(fd));
+      ASSERT_EQ(answers.back().rfind("HTTP/1.1 200", 0), 0u) << i << ": " << answers.back();
+    }
+    EXPECT_EQ(answers[1].find("Connection: close"), std::string::npos);
+    EXPECT_NE(answers[2].find("Connection: close"), std::string::npos) << answers[2];
+    send_all(fd, get);
+    EXPECT_EQ(read_answer(fd), "");  // the server closed it after the third
+    ::close(fd);
+  }
+}
+
+// A documented path asked with a method it does not have: 405, Allow naming the methods the
+// OpenAPI document gives it, a problem document; unknown paths stay 404.
+TEST(Http, WrongMethodOnAKnownPathIs405WithAllow) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  auto del = c.Delete("/v1/health");
+  ASSERT_TRUE(del);
+  EXPECT_EQ(del->status, 405);
+  EXPECT_EQ(header_of(del, "Allow"), "GET, HEAD");
+  EXPECT_EQ(header_of(del, "Content-Type"), "application/problem+json");
+  const json problem = json::parse(del->body);
+  EXPECT_EQ(problem["status"], 405);
+  EXPECT_EQ(problem["type"], "https://ccmpd.invalid/problems/method-not-allowed");
+  EXPECT_NE(problem["detail"].get<std::string>().find("DELETE"), std::string::npos);
+  auto put = c.Put("/v1/jobs", "{}", "application/json");
+  ASSERT_TRUE(put);
+  EXPECT_EQ(put->status, 405);
+  EXPECT_EQ(header_of(put, "Allow"), "GET, HEAD, POST");
+  auto job = c.Delete("/v1/jobs/j1");
+  EXPECT_EQ(job->status, 405);
+  EXPECT_EQ(header_of(job, "Allow"), "GET, HEAD");
+  auto cancel = c.Get("/v1/studies/s1/cancel");
+  EXPECT_EQ(cancel->status, 405);
+  EXPECT_EQ(header_of(cancel, "Allow"), "POST");
+  EXPECT_EQ(header_of(c.Patch("/v1/baselines/main", "{}", "application/json"), "Allow"), "GET, HEAD, DELETE");
+  auto unknown = c.Delete("/v1/nothing");
+  EXPECT_EQ(unknown->status, 404);
+  EXPECT_EQ(header_of(unknown, "Allow"), "");
+  // Every documented path: a method it lacks gets 405 with exactly its methods.
+  const json doc = json::parse(c.Get("/v1/openapi.json")->body);
+  for (const auto& [path, item] : doc["paths"].items()) {
+    std::string url = path;
+    for (const char* from : {"{id}", "{name}"})
+      if (auto k = url.find(from); k != std::string::npos) url.replace(k, std::string(from).size(), "x1");
+    if (item.contains("put")) continue;
+    auto r = c.Put(url.c_str(), "{}", "application/json");
+    ASSERT_TRUE(r) << url;
+    EXPECT_EQ(r->status, 405) << url;
+    const std::string allow = header_of(r, "Allow");
+    for (const char* m : {"get", "post", "delete"}) {
+      std::string upper = m;
+      for (char& ch : upper) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+      EXPECT_EQ(item.contains(m), allow.find(upper) != std::string::npos) << url << " Allow: " << allow;
+    }
+  }
+}
+
+// CCMPD_WEB_STATIC serves a directory; a NUL in the path (/app.js%00.html) is refused before any
+// file handler sees it, so JavaScript is never served as text/html.
+TEST(Http, StaticDirectoryRefusesNulInThePath) {
+  TempDir web;
+  std::ofstream(web / "app.js") << "console.log('ccmpd');\n";
+  std::ofstream(web / "index.html") << "<!doctype html><title>ccmpd</title>\n";
+  ::setenv("CCMPD_WEB_STATIC", web.path().c_str(), 1);
+  {
+    TestServer s(opts_no_workers());
+    ::unsetenv("CCMPD_WEB_STATIC");
+    auto c = s.client();
+    auto js = c.Get("/app.js");
+    ASSERT_TRUE(js);
+    EXPECT_EQ(js->status, 200);
+    EXPECT_NE(js->body.find("console.log"), std::string::npos);
+    for (const char* target : {"/app.js%00.html", "/app.js%00", "/index.html%00.js"}) {
+      auto r = c.Get(target);
+      ASSERT_TRUE(r) << target;
+      EXPECT_EQ(r->status, 400) << target;
+      EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json") << target;
+      EXPECT_EQ(r->body.find("console.log"), std::string::npos) << target;
+    }
+  }
+  ::unsetenv("CCMPD_WEB_STATIC");
+}
+
+// /v1/health writes to the store: when the write fails (here RLIMIT_FSIZE makes every write past
+// 1 KiB fail with EFBIG, as a full disk would) it answers 503 "degraded", and "ok" again once the
+// store takes writes.
+TEST(Http, HealthReportsADegradedStore) {
+  Options o;
+  o.start_workers = false;
+  o.health_probe_s = 0.0;
+  TestServer s(o);
+  auto c = s.client();
+  auto ok = c.Get("/v1/health");
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->status, 200);
+  EXPECT_EQ(json::parse(ok->body)["status"], "ok");
+  rlimit saved{};
+  ASSERT_EQ(::getrlimit(RLIMIT_FSIZE, &saved), 0);
+  const auto old_handler = ::signal(SIGXFSZ, SIG_IGN);
+  rlimit tiny = saved;
+  tiny.rlim_cur = 1024;
+  ASSERT_EQ(::setrlimit(RLIMIT_FSIZE, &tiny), 0);
+  auto degraded = c.Get("/v1/health");
+  ::setrlimit(RLIMIT_FSIZE, &saved);
+  ::signal(SIGXFSZ, old_handler);
+  ASSERT_TRUE(degraded);
+  EXPECT_EQ(degraded->status, 503);
+  const json body = json::parse(degraded->body);
+  EXPECT_EQ(body["status"], "degraded");
+  EXPECT_EQ(body["store"], "read-only");
+  EXPECT_FALSE(body["detail"].get<std::string>().empty());
+  auto again = c.Get("/v1/health");
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->status, 200);
+  EXPECT_EQ(json::parse(again->body)["status"], "ok");
+}
+
+// GET /v1/studies/{id}?offset=&limit= pages the points; counts, done and total are the whole study's.
+TEST(Http, StudyPointsArePagedCountsStayWhole) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string loc = r->get_header_value("Location");
+  const json whole = json::parse(c.Get(loc.c_str())->body);
+  ASSERT_EQ(whole["points"].size(), 5u);
+  EXPECT_FALSE(whole.contains("next_offset"));
+  const json page = json::parse(c.Get((loc + "?offset=1&limit=2").c_str())->body);
+  ASSERT_EQ(page["points"].size(), 2u);
+  EXPECT_EQ(page["points"][0]["point"], 1);
+  EXPECT_EQ(page["points"][1]["point"], 2);
+  EXPECT_EQ(page["points"][0], whole["points"][1]);
+  EXPECT_EQ(page["counts"]["queued"], 5);
+  EXPECT_EQ(page["total_points"], 5);
+  EXPECT_EQ(page["next_offset"], 3);
+  const json last = json::parse(c.Get((loc + "?offset=4&limit=2").c_str())->body);
+  ASSERT_EQ(last["points"].size(), 1u);
+  EXPECT_TRUE(last["next_offset"].is_null());
+  EXPECT_EQ(last["counts"], page["counts"]);
+  for (const char* bad : {"?limit=0", "?limit=x", "?offset=-1", "?limit=10001"}) {
+    auto b = c.Get((loc + bad).c_str());
+    EXPECT_EQ(b->status, 400) << bad;
+    EXPECT_EQ(b->get_header_value("Content-Type"), "application/problem+json") << bad;
+  }
+}
+
+// POST /v1/studies/{id}/retry gives only the failed points a new job; the others keep theirs.
+TEST(Http, RetryRerunsOnlyTheFailedPoints) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
+  const std::string loc = r->get_header_value("Location");
+  const json before = json::parse(c.Get(loc.c_str())->body);
+  // One point's job fails (the store as a worker would leave it).
+  auto claim = s.store().claim("test/w0", 30);
+  ASSERT_TRUE(claim);
+  ASSERT_TRUE(s.store().fail(*claim, "run failed (exit 1): x", {}));
+  const std::string failed_job = "j" + std::to_string(claim->job_id);
+  auto retry = c.Post((loc + "/retry").c_str(), "", "application/json");
+  ASSERT_TRUE(retry);
+  ASSERT_EQ(retry->status, 200) << retry->body;
+  EXPECT_EQ(json::parse(retry->body)["retried_points"], 1);
+  const json after = json::parse(c.Get(loc.c_str())->body);
+  int changed = 0;
+  for (std::size_t i = 0; i < 5; ++i) {
+    if (before["points"][i]["job"] == failed_job) {
+      EXPECT_NE(after["points"][i]["job"], failed_job);
+      EXPECT_EQ(after["points"][i]["status"], "queued");
+      ++changed;
+    } else {
+      EXPECT_EQ(after["points"][i]["job"], before["points"][i]["job"]);
+    }
+  }
+  EXPECT_EQ(changed, 1);
+  EXPECT_EQ(json::parse(c.Get(("/v1/jobs/" + failed_job).c_str())->body)["status"], "failed");  // kept as it was
+  EXPECT_EQ(json::parse(c.Post((loc + "/retry").c_str(), "", "application/json")->body)["retried_points"], 0);
+  EXPECT_EQ(c.Post("/v1/studies/s99/retry", "", "application/json")->status, 404);
+}
+
+TEST(Http, RetryNeedsTheToken) {
+  Options o;
+  o.start_workers = false;
+  o.token = "sesame";
+  TestServer s(o);
+  auto c = s.client();
+  EXPECT_EQ(c.Post("/v1/studies/s1/retry", "", "application/json")->status, 401);
+  httplib::Headers auth = {{"Authorization", "Bearer sesame"}};
+  EXPECT_EQ(c.Post("/v1/studies/s1/retry", auth, "", "application/json")->status, 404);
+}
+
+namespace {
+
+/// Starts `ccmpd serve --data DIR --port 0 --port-file F`; returns its pid.
+pid_t start_server(const std::string& data, const std::string& port_file, const std::string& log) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    std::freopen(log.c_str(), "w", stderr);
+    ::execl(CCMPD_BINARY, CCMPD_BINARY, "serve", "--data", data.c_str(), "--port", "0", "--port-file", port_file.c_str(),
+            "--workers", "1", static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  return pid;
+}
+
+bool wait_for_file(const std::string& path, double seconds) {
+  const auto t0 = Steady::now();
+  while (seconds_since(t0) < seconds) {
+    if (std::filesystem::exists(path) && std::filesystem::file_size(path) > 0) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+int exit_status_of(const std::string& command) {
+  const int rc = std::system(command.c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + WTERMSIG(rc);
+}
+
+}  // namespace
+
+// The data-directory lock is an flock on DIR itself, held for the server's life: a second server is
+// refused (exit 3) while the first runs, deleting files in DIR changes nothing, and after kill -9 of
+// the first the kernel has released it.
+TEST(Service, DataDirectoryLockIsHeldByTheOsForTheServersLife) {
+  TempDir dir;
+  const std::string data = dir / "data";
+  const pid_t first = start_server(data, dir / "port", dir / "first.log");
+  ASSERT_TRUE(wait_for_file(dir / "port", 60)) << ccmpd::test::read_file(dir / "first.log");
+  // Whatever file a lock might live in is deleted first (older versions flocked DIR/lock: deleting
+  // it let a second server create and lock a new one).
+  std::error_code ec;
+  std::filesystem::remove(data + "/lock", ec);
+  auto refused = DataDir::open(data);
+  ASSERT_FALSE(refused);
+  EXPECT_EQ(refused.errors().front().kind, ccmpd::ErrorKind::resource);
+  EXPECT_NE(refused.errors().front().reason.find("in use"), std::string::npos);
+  const std::string second = std::string(CCMPD_BINARY) + " serve --data " + data + " --port 0 2>" + (dir / "second.log");
+  EXPECT_EQ(exit_status_of(second), 3);
+  EXPECT_NE(ccmpd::test::read_file(dir / "second.log").find("in use"), std::string::npos);
+  ASSERT_EQ(::kill(first, SIGKILL), 0);
+  int status = 0;
+  ::waitpid(first, &status, 0);
+  auto reopened = DataDir::open(data);
+  EXPECT_TRUE(reopened) << (reopened ? "" : reopened.errors().front().reason);
+}
+
+// `ccmpd serve` on a data directory it cannot write (a file system that refuses every write past
+// 1 KiB, as a full one would; a path under a regular file) exits non-zero with one clear line.
+TEST(Service, ServeRefusesAnUnwritableDataDirectoryInOneLine) {
+  TempDir dir;
+  const std::string full = "bash -c 'ulimit -f 1; trap \"\" XFSZ; exec \"$0\" serve --data \"$1\" --port 0' " +
+                           std::string(CCMPD_BINARY) + " " + (dir / "data") + " 2>" + (dir / "full.log");
+  const int rc = exit_status_of(full);
+  const std::string log = ccmpd::test::read_file(dir / "full.log");
+  EXPECT_EQ(rc, 1) << log;
+  EXPECT_EQ(std::count(log.begin(), log.end(), '\n'), 1) << log;
+  EXPECT_NE(log.find("not writable"), std::string::npos) << log;
+  EXPECT_NE(log.find("EFBIG"), std::string::npos) << log;
+  std::ofstream(dir / "file") << "x";
+  const int rc2 = exit_status_of(std::string(CCMPD_BINARY) + " serve --data " + (dir / "file") + "/data --port 0 2>" + (dir / "file.log"));
+  const std::string log2 = ccmpd::test::read_file(dir / "file.log");
+  EXPECT_NE(rc2, 0) << log2;
+  EXPECT_LT(rc2, 128) << "ended by a signal: " << log2;
+  EXPECT_EQ(std::count(log2.begin(), log2.end(), '\n'), 1) << log2;
+  EXPECT_NE(log2.find("cannot create data directory"), std::string::npos) << log2;
+}
