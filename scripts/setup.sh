@@ -9,7 +9,7 @@ PKGS=(
   libgtest-dev libgmock-dev
   petsc-dev openmpi-bin  # solver.type "petsc": PETSc 3.18 with OpenMPI, hypre, MUMPS (mpirun -n N ccmpd run)
   clang libclang-rt-14-dev
-  curl python3
+  curl python3 python3-h5py  # python3-h5py: tests/slurm/run.sh reads a result file
   slurm-wlm munge  # tests/slurm/run.sh: a one-node Slurm cluster on localhost (about 80 s to install)
   chromium
 )

@@ -56,6 +56,7 @@ add_dependencies(ccmpd_service_tests ccmpd)
 gtest_discover_tests(ccmpd_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180)
 add_test(NAME service_kill9_recovery COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/kill9_recovery.sh $<TARGET_FILE:ccmpd>)
 add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/readme_recipes.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+add_test(NAME service_ranks_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/ranks_study.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
 

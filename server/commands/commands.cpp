@@ -39,6 +39,8 @@ struct CommonOptions {
   int threads_per_job = 1;
   int max_attempts = 3;
   double retry_backoff_s = 2.0;
+  bool oversubscribe = false;
+  std::string mpirun = "mpirun";
 
   void add(CLI::App* cmd) {
     cmd->add_option("--data", data, "data directory (SQLite store, HDF5 results)")->capture_default_str();
@@ -55,6 +57,9 @@ struct CommonOptions {
     cmd->add_option("--max-attempts", max_attempts,
                     "attempts of a new job: a child killed from outside (SIGKILL, SIGTERM), ENOSPC/EIO or an expired lease is retried")
         ->capture_default_str()->check(CLI::Range(1, 100));
+    cmd->add_flag("--oversubscribe", oversubscribe,
+                  "let a job ask for more MPI ranks (resources.ranks) than this machine has cores (mpirun --oversubscribe)");
+    cmd->add_option("--mpirun", mpirun, "the MPI launcher of jobs with resources.ranks > 1")->capture_default_str();
     cmd->add_option("--retry-backoff", retry_backoff_s, "seconds before the 2nd attempt of a retried job (doubled for each further one)")
         ->capture_default_str()->check(CLI::Range(0.0, 3600.0));
   }
@@ -73,6 +78,9 @@ struct CommonOptions {
 #endif
     c.threads_per_job = threads_per_job;
     c.retry_backoff_s = retry_backoff_s;
+    c.mpi.mpirun = find_executable(mpirun);
+    c.mpi.cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+    c.mpi.oversubscribe = oversubscribe;
     return c;
   }
 };
@@ -233,6 +241,8 @@ class Commands final : public ServiceCommands {
       sc.memory_mb = serve_common_.job_memory_mb;
       sc.partition = slurm_.partition;
       sc.extra_args = slurm_.extra_args;
+      sc.srun = slurm_.bin_dir.empty() ? find_executable("srun") : slurm_.bin_dir + "/srun";
+      sc.mpi_type = slurm_.mpi_type;
       slurm_client = std::make_unique<CommandSlurmClient>(inst.launcher, slurm_.bin_dir);
       slurm = std::make_unique<SlurmExecutor>(inst.dir->db_path(), *slurm_client, inst.clock, sc, inst.owner);
       if (const int n = slurm->recover(); n > 0) std::fprintf(stderr, "ccmpd: slurm: cancelled %d array(s) of a previous run\n", n);

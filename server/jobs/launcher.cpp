@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <map>
+#include <sstream>
 
 extern char** environ;
 
@@ -186,6 +187,18 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
   if (WIFSIGNALED(status)) r.signal = WTERMSIG(status);
   if (!killed) ::kill(-pid, SIGKILL);  // any grandchildren left in the group
   return r;
+}
+
+std::string find_executable(const std::string& name) {
+  if (name.find('/') != std::string::npos) return name;
+  const char* path = std::getenv("PATH");
+  std::stringstream in(path ? path : "/usr/local/bin:/usr/bin:/bin");
+  std::string dir;
+  while (std::getline(in, dir, ':')) {
+    const std::string p = (dir.empty() ? "." : dir) + "/" + name;
+    if (::access(p.c_str(), X_OK) == 0) return p;
+  }
+  return name;
 }
 
 }  // namespace ccmpd::server

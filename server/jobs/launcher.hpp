@@ -65,6 +65,9 @@ class PosixLauncher final : public Launcher {
 /// "[ 30%] stage" -> fraction 0.30 and "stage"; false for other lines.
 bool parse_progress_line(const std::string& line, double& fraction, std::string& stage);
 
+/// `name` found on PATH (unchanged when it holds a '/' or is not found).
+std::string find_executable(const std::string& name);
+
 /// Path of the running executable (/proc/self/exe).
 std::string self_executable();
 

@@ -24,18 +24,6 @@ namespace fs = std::filesystem;
 namespace {
 
 
-std::string find_in_path(const std::string& name) {
-  if (name.find('/') != std::string::npos) return name;
-  const char* path = std::getenv("PATH");
-  std::stringstream in(path ? path : "/usr/local/bin:/usr/bin:/bin");
-  std::string dir;
-  while (std::getline(in, dir, ':')) {
-    const std::string p = (dir.empty() ? "." : dir) + "/" + name;
-    if (::access(p.c_str(), X_OK) == 0) return p;
-  }
-  return name;
-}
-
 class QuietWatcher final : public ChildWatcher {
  public:
   void on_stderr_line(const std::string&) override {}
@@ -129,7 +117,7 @@ std::string array_spec(int n, int k) {
 
 ChildResult CommandSlurmClient::command(const std::string& name, const std::vector<std::string>& args) {
   LaunchSpec spec;
-  spec.argv.push_back(bin_dir_.empty() ? find_in_path(name) : bin_dir_ + "/" + name);
+  spec.argv.push_back(bin_dir_.empty() ? find_executable(name) : bin_dir_ + "/" + name);
   spec.argv.insert(spec.argv.end(), args.begin(), args.end());
   spec.limits.wall_s = timeout_s_;
   spec.max_stdout_bytes = 16u << 20;
@@ -181,6 +169,7 @@ void SlurmOptions::add(CLI::App* cmd) {
       ->capture_default_str()->check(CLI::Range(0.0, 3600.0));
   cmd->add_option("--slurm-partition", partition, "sbatch --partition");
   cmd->add_option("--slurm-bin", bin_dir, "directory of sbatch/squeue/scontrol/scancel (default: PATH)");
+  cmd->add_option("--slurm-mpi", mpi_type, "srun --mpi=TYPE for jobs with resources.ranks > 1 (pmix, pmi2, ...)")->capture_default_str();
   cmd->add_option("--sbatch-arg", extra_args, "extra sbatch argument (repeatable), e.g. --sbatch-arg=--account=mech");
 }
 
@@ -226,6 +215,7 @@ int SlurmExecutor::dispatch_once(Store& store) {
   fs::create_directories(chunk.dir, ec);
   json tasks = json::array();
   std::string problem;
+  int max_ranks = 1;  // every task of the array gets the allocation of the chunk's largest
   for (std::size_t i = 0; i < claims.size(); ++i) {
     Task t;
     t.claim = claims[i];
@@ -233,13 +223,15 @@ int SlurmExecutor::dispatch_once(Store& store) {
     const std::string td = chunk.dir + "/" + task_dir(t.index);
     fs::create_directories(td, ec);
     if (auto w = write_file_atomic(td + "/spec.json", claims[i].spec.dump(2) + "\n"); !w) problem = w.errors().front().reason;
+    const int ranks = requested_ranks(claims[i].spec);
+    max_ranks = std::max(max_ranks, ranks);
     tasks.push_back({{"index", t.index}, {"job_id", claims[i].job_id}, {"attempt", claims[i].attempt},
-                     {"spec_sha256", claims[i].spec_hash}, {"dir", task_dir(t.index)}});
+                     {"spec_sha256", claims[i].spec_hash}, {"dir", task_dir(t.index)}, {"ranks", ranks}});
     chunk.tasks.push_back(std::move(t));
   }
   const json manifest = {{"format", "ccmpd-slurm-manifest/1"}, {"chunk", chunk.name}, {"engine", config_.engine},
                          {"threads_per_job", config_.threads_per_job}, {"time_limit_s", config_.time_limit_s},
-                         {"tasks", tasks}};
+                         {"srun", config_.srun}, {"mpi_type", config_.mpi_type}, {"tasks", tasks}};
   const std::string manifest_path = chunk.dir + "/manifest.json";
   const std::string script = chunk.dir + "/chunk.sbatch";
   std::ostringstream sh;
@@ -252,6 +244,7 @@ int SlurmExecutor::dispatch_once(Store& store) {
   }
   std::vector<std::string> args = {"--job-name=ccmpd-" + chunk.name, "--output=" + chunk.dir + "/slurm-%A_%a.out",
                                    "--chdir=" + chunk.dir, "--cpus-per-task=" + std::to_string(std::max(1, config_.threads_per_job))};
+  if (max_ranks > 1) args.push_back("--ntasks=" + std::to_string(max_ranks));
   if (config_.time_limit_s > 0)
     args.push_back("--time=" + std::to_string(std::max(1, static_cast<int>(std::ceil(config_.time_limit_s / 60.0)))));
   if (config_.memory_mb > 0) args.push_back("--mem=" + std::to_string(static_cast<long>(config_.memory_mb)));
@@ -454,7 +447,12 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
   const int attempt = task.value("attempt", 0);
   const double wall = manifest.value("time_limit_s", 0.0);
   LaunchSpec launch;
-  launch.argv = {engine.empty() ? manifest.value("engine", self_executable()) : engine, "run", dir + "/spec.json", "--out", dir + "/out"};
+  const std::string exe = engine.empty() ? manifest.value("engine", self_executable()) : engine;
+  launch.argv = {exe, "run", dir + "/spec.json", "--out", dir + "/out"};
+  if (const int ranks = task.value("ranks", 1); ranks > 1)
+    // The ranks of one engine run as a job step of this task's allocation (--ntasks of the chunk).
+    launch.argv.insert(launch.argv.begin(), {find_executable(manifest.value("srun", std::string("srun"))), "--ntasks=" + std::to_string(ranks),
+                                             "--mpi=" + manifest.value("mpi_type", std::string("pmix"))});
   launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, manifest.value("threads_per_job", 1)))};
   launch.limits.wall_s = wall;
   QuietWatcher watcher;

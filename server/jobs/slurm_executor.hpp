@@ -84,6 +84,8 @@ struct SlurmConfig {
   double memory_mb = 0.0;         // --mem of each task (0: Slurm's default)
   std::string partition;          // --partition (empty: default)
   std::vector<std::string> extra_args;  // more sbatch arguments
+  std::string srun = "srun";      // starts the ranks of a task with resources.ranks > 1
+  std::string mpi_type = "pmix";  // srun --mpi=... (OpenMPI 4 wires up through PMIx)
 };
 
 /// `ccmpd serve --executor slurm` options.
@@ -95,6 +97,7 @@ struct SlurmOptions {
   double grace_s = 30.0;
   std::string partition;
   std::string bin_dir;
+  std::string mpi_type = "pmix";
   std::vector<std::string> extra_args;
   void add(CLI::App* cmd);
 };

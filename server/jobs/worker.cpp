@@ -229,6 +229,29 @@ ExecOutcome JobExecutor::fail_or_retry(const Claim& claim, const std::string& er
   return ExecOutcome::lost;
 }
 
+int requested_ranks(const json& spec) {
+  if (!spec.is_object() || !spec.contains("resources") || !spec["resources"].is_object()) return 1;
+  const json& r = spec["resources"];
+  return r.contains("ranks") && r["ranks"].is_number_integer() ? std::max(1, r["ranks"].get<int>()) : 1;
+}
+
+std::string ranks_refusal(int ranks, const MpiLaunch& mpi) {
+  if (ranks <= mpi.cores || mpi.oversubscribe) return {};
+  return "resources.ranks " + std::to_string(ranks) + " exceeds the " + std::to_string(mpi.cores) +
+         " cores of this server (ccmpd serve --oversubscribe allows more ranks than cores)";
+}
+
+std::vector<std::string> engine_command(const std::string& engine, const std::string& spec_path, const std::string& out_dir, int ranks,
+                                        const MpiLaunch& mpi) {
+  std::vector<std::string> argv;
+  if (ranks > 1) {
+    argv = {mpi.mpirun, "-n", std::to_string(ranks)};
+    if (ranks > mpi.cores) argv.push_back("--oversubscribe");
+  }
+  for (const std::string& a : {engine, std::string("run"), spec_path, std::string("--out"), out_dir}) argv.push_back(a);
+  return argv;
+}
+
 ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& stopping) {
   namespace fs = std::filesystem;
   const std::string dir = config_.work_dir + "/j" + std::to_string(claim.job_id) + ".a" + std::to_string(claim.attempt);
@@ -241,8 +264,13 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
     fs::remove_all(dir, ec);
     return fail_or_retry(claim, why, {}, transient_io_error(why));
   }
+  const int ranks = requested_ranks(claim.spec);
+  if (const std::string refused = ranks_refusal(ranks, config_.mpi); !refused.empty()) {
+    fs::remove_all(dir, ec);
+    return fail_or_retry(claim, refused, {}, false);
+  }
   LaunchSpec launch;
-  launch.argv = {config_.engine, "run", spec_path, "--out", dir + "/out"};
+  launch.argv = engine_command(config_.engine, spec_path, dir + "/out", ranks, config_.mpi);
   launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
   launch.limits = config_.limits;
   LeaseWatcher watcher(store_, claim, config_, stopping);

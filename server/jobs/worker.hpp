@@ -18,6 +18,24 @@
 
 namespace ccmpd::server {
 
+/// How a job with resources.ranks > 1 starts: `mpirun -n ranks ENGINE run ...` on this machine,
+/// refused when it asks for more ranks than `cores` unless `oversubscribe`.
+struct MpiLaunch {
+  std::string mpirun = "mpirun";  // resolved on PATH when it has no '/'
+  int cores = 1;                  // this machine's cores (std::thread::hardware_concurrency)
+  bool oversubscribe = false;     // allow more ranks than cores (mpirun --oversubscribe)
+};
+
+/// The MPI ranks a job spec asks for (resources.ranks, default 1).
+int requested_ranks(const json& spec);
+
+/// Why this machine will not start `ranks` ranks (empty: it will).
+std::string ranks_refusal(int ranks, const MpiLaunch& mpi);
+
+/// The child's command line: `ENGINE run SPEC --out OUT`, behind `mpirun -n ranks` when ranks > 1.
+std::vector<std::string> engine_command(const std::string& engine, const std::string& spec_path, const std::string& out_dir, int ranks,
+                                        const MpiLaunch& mpi);
+
 struct WorkerConfig {
   std::string work_dir;        // per-attempt scratch directories
   std::string engine;          // the ccmpd executable the children run
@@ -26,6 +44,7 @@ struct WorkerConfig {
   Limits limits{3600.0, 0.0, std::size_t(8) << 30};
   int threads_per_job = 1;     // OMP_NUM_THREADS of the children
   double retry_backoff_s = 2.0; // a retried job waits this long before its 2nd attempt, twice that before its 3rd, ...
+  MpiLaunch mpi;               // jobs with resources.ranks > 1
 };
 
 /// True for a failure another attempt may not repeat: the child was killed by a signal that came

@@ -113,5 +113,40 @@ grep -q "as array" "$tmp/server.log" || fail "no job array in the server log"
 grep "slurm: chunk" "$tmp/server.log"
 # Nothing of the server's chunk directories is left once every task ended.
 [ -z "$(ls -A "$tmp/shared/chunks" 2>/dev/null)" ] || fail "chunk directories left: $(ls "$tmp/shared/chunks")"
+
+# A job that asks for 2 MPI ranks (resources.ranks, solver.type petsc): its array task gets
+# --ntasks=2 and starts the engine with srun; the result equals a local direct run's.
+python3 - "$root/tests/specs/brokenshire_tiny.json" "$tmp" <<'PY'
+import json, sys
+base, tmp = json.load(open(sys.argv[1])), sys.argv[2]
+json.dump(dict(base, solver={"type": "direct"}), open(f"{tmp}/tiny_direct.json", "w"))
+petsc = dict(base, solver={"type": "petsc"}, resources={"ranks": 2})
+json.dump({"name": "slurm ranks", "base": petsc, "sweep": {"/loading/steps": [20]}}, open(f"{tmp}/ranks.json", "w"))
+PY
+timeout 300 "$ccmpd" run -q "$tmp/tiny_direct.json" >"$tmp/tiny_direct.out" 2>/dev/null || fail "local direct run of the tiny spec"
+rid="$(curl -sf -X POST -H 'Content-Type: application/json' --data-binary @"$tmp/ranks.json" "$url/v1/studies" |
+  python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')" || fail "submit the 2-rank study"
+for _ in $(seq 1 1500); do
+  curl -sf "$url/v1/studies/$rid" | python3 -c 'import json,sys; sys.exit(0 if json.load(sys.stdin)["done"] else 1)' && break
+  sleep 0.2
+done
+curl -sf "$url/v1/studies/$rid/report" >"$tmp/ranks_report.json" || fail "2-rank report"
+python3 - "$tmp/ranks_report.json" "$tmp/tiny_direct.out" <<'PY' || fail "the 2-rank job"
+import json, sys
+p = json.load(open(sys.argv[1]))["points"][0]
+d = json.load(open(sys.argv[2]))
+assert p["status"] == "succeeded", p
+worst = max(abs(a - b) / abs(b) for a, b in zip(p["sum_abs_F"], d["sum_abs_F"]))
+assert worst < 1e-6 and p["pd_nodes"] == d["pd_nodes"], (worst, p["pd_nodes"], d["pd_nodes"])
+print(f"slurm: the 2-rank PETSc job (srun --ntasks=2) succeeded, sum |F| within {worst:.2g} of the direct run")
+PY
+# The ranks joined one MPI world of 2 (not two singletons): the stored result says so.
+h5="$(ls -t "$tmp/data/results/"*.h5 | head -1)"
+/usr/bin/python3 - "$h5" <<'PY' || fail "the 2-rank job's result file"
+import h5py, json, sys
+r = json.loads(h5py.File(sys.argv[1], "r")["result"][()])
+assert r["numerics"]["ranks"] == 2, r["numerics"]
+print(f"slurm: {sys.argv[1].split('/')[-1]}: numerics.ranks = {r['numerics']['ranks']}, {r['solver']['name'][:60]}...")
+PY
 kill "$server_pid"; wait "$server_pid" 2>/dev/null; server_pid=""
 echo "PASS: slurm executor integration"

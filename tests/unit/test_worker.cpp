@@ -359,3 +359,41 @@ TEST(WorkerFailure, TheMemoryLimitIsNamedOnlyWhenAnAllocationFailed) {
   EXPECT_TRUE(transient_io_error("write failed: Input/output error"));
   EXPECT_FALSE(transient_io_error("HDF5: cannot create /summary"));
 }
+
+TEST(WorkerRanks, AJobAsksForItsRanksInResources) {
+  EXPECT_EQ(requested_ranks(json{{"scene", "brokenshire"}}), 1);
+  EXPECT_EQ(requested_ranks(json{{"resources", {{"ranks", 4}}}}), 4);
+  EXPECT_EQ(requested_ranks(json{{"resources", {{"ranks", "4"}}}}), 1);  // the schema refuses it first; never trusted
+}
+
+TEST(WorkerRanks, MoreRanksThanCoresAreRefusedUnlessOversubscribing) {
+  MpiLaunch mpi{"/usr/bin/mpirun", 2, false};
+  EXPECT_EQ(ranks_refusal(2, mpi), "");
+  EXPECT_NE(ranks_refusal(3, mpi).find("exceeds the 2 cores"), std::string::npos);
+  mpi.oversubscribe = true;
+  EXPECT_EQ(ranks_refusal(3, mpi), "");
+  // One rank: the engine itself; more: behind mpirun, --oversubscribe only past the cores.
+  EXPECT_EQ(engine_command("/bin/ccmpd", "s.json", "out", 1, mpi), (std::vector<std::string>{"/bin/ccmpd", "run", "s.json", "--out", "out"}));
+  EXPECT_EQ(engine_command("/bin/ccmpd", "s.json", "out", 2, mpi),
+            (std::vector<std::string>{"/usr/bin/mpirun", "-n", "2", "/bin/ccmpd", "run", "s.json", "--out", "out"}));
+  EXPECT_EQ(engine_command("/bin/ccmpd", "s.json", "out", 3, mpi),
+            (std::vector<std::string>{"/usr/bin/mpirun", "-n", "3", "--oversubscribe", "/bin/ccmpd", "run", "s.json", "--out", "out"}));
+}
+
+TEST_F(WorkerTest, ATwoRankJobStartsUnderMpirunAndTooManyRanksFailWithTheReason) {
+  config.mpi = MpiLaunch{"/usr/bin/mpirun", 2, false};
+  store->submit_job(NewJob{"h2", {{"scene", "brokenshire"}, {"resources", {{"ranks", 2}}}}, "brokenshire"}, false);
+  const auto big = store->submit_job(NewJob{"h3", {{"scene", "brokenshire"}, {"resources", {{"ranks", 8}}}}, "brokenshire"}, false).id;
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) { return exited(0, kResult); };
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);  // the bar1d job of SetUp: one rank
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+  ASSERT_EQ(launcher.launched.size(), 2u);
+  EXPECT_EQ(launcher.launched[0].argv[0], "/path/to/ccmpd");
+  EXPECT_EQ(launcher.launched[1].argv[0], "/usr/bin/mpirun");
+  EXPECT_EQ(launcher.launched[1].argv[2], "2");
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_EQ(launcher.launched.size(), 2u);  // never started
+  const auto job = store->job(big);
+  EXPECT_EQ(job->status, JobStatus::failed);
+  EXPECT_NE(job->error.find("resources.ranks 8 exceeds the 2 cores"), std::string::npos) << job->error;
+}
