@@ -110,6 +110,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   std::size_t blocked_total = 0;
   double check_s = 0, post_s = 0;
   Critical crit, seed_crit;
+  nlohmann::json solve_log = nlohmann::json::array();  // [step, break events so far, wall s, iterations] per scheme 1 solve
   std::size_t next_snapshot = 0;
   const bool iterative = P.solver.type != SolverType::direct;  // BiCGSTAB or PETSc: iterations per solve
   const bool petsc = P.solver.type == SolverType::petsc;
@@ -126,7 +127,10 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
         // A solve of a large model takes minutes: say which one runs.
         progress.report(fraction, step_text(step) + ": solving (" + solver_word + ", " + std::to_string(dim * n) + " dofs, " +
                                       std::to_string(pd_nodes_of(model.kind).size()) + " PD nodes)");
+        const auto t1 = Clock::now();
         if (auto e = s1.solve(model, scene.bc, fraction, cnt)) return e;
+        // Each solve's cost (not in the history, which nightly comparisons compare key by key).
+        solve_log.push_back({step, events, seconds_since(t1), s1.last.iterations});
         ++solves_step;
         const auto tc = Clock::now();
         crit = seeded ? most_stretched(model, s1.u, pd_nodes_of(model.kind), P.break_tolerance) : Critical{};
@@ -249,6 +253,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   r.extra["broken_bonds"] = broken_pairs;
   r.extra["break_events"] = events;
   r.extra["family_size"] = model.S();
+  r.extra["solve_log"] = std::move(solve_log);
   r.extra["seed_nodes"] = scene.seed_zone.size();
   r.extra["solver"] = {{"name", s1.backend_name()},
                        {"type", petsc ? "petsc" : iterative ? "iterative" : "direct"},

@@ -78,6 +78,7 @@ class UnitOperator {
   std::optional<std::vector<Error>> assemble_and_solve(const Model& model, const std::vector<DofConstraint>& bc, double fraction,
                                                        SolveCounters& c);
   bool update_rows(const Model& model, SolveCounters& c);  // false: refactorize (rank or new-row budget spent)
+  std::vector<std::uint8_t> changed_nodes(const Model& model) const;  // nodes whose rows differ from the last solve's
   void finish(const std::vector<double>& x, std::size_t ndofs);
   std::optional<std::vector<Error>> solve_system(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
 };
@@ -131,8 +132,45 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   const std::size_t n = model.nodes(), ndofs = dim * n;
   const auto [p0, p1] = system_->owned_nodes(n);
   auto t = Clock::now();
-  assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
-  c.assemble_s += seconds_since(t);
+  if (rows_.rows() == dim * (p1 - p0) && rows_.first_dof == dim * p0 && alive_seen_.size() == model.alive.size()) {
+    // Only the rows a change reaches are computed again from the laws; the others are copied.
+    const std::vector<std::uint8_t> mark = changed_nodes(model);
+    OwnedRows fresh;
+    fresh.first_dof = rows_.first_dof;
+    fresh.ptr.assign(1, 0);
+    fresh.cols.reserve(rows_.cols.size());
+    fresh.vals.reserve(rows_.vals.size());
+    std::vector<Block> blocks;
+    for (std::size_t p = p0; p < p1; ++p) {
+      const std::size_t r0 = dim * (p - p0);
+      if (mark[p] == 0) {
+        for (std::size_t a = 0; a < dim; ++a) {
+          const auto b = static_cast<std::size_t>(rows_.ptr[r0 + a]), e = static_cast<std::size_t>(rows_.ptr[r0 + a + 1]);
+          fresh.cols.insert(fresh.cols.end(), rows_.cols.begin() + static_cast<long>(b), rows_.cols.begin() + static_cast<long>(e));
+          fresh.vals.insert(fresh.vals.end(), rows_.vals.begin() + static_cast<long>(b), rows_.vals.begin() + static_cast<long>(e));
+          fresh.ptr.push_back(static_cast<int>(fresh.cols.size()));
+        }
+        continue;
+      }
+      ++c.rows_recomputed;
+      assemble_row(model, p, blocks);
+      for (std::size_t a = 0; a < dim; ++a) {
+        for (const Block& blk : blocks)
+          for (std::size_t bb = 0; bb < dim; ++bb) {
+            fresh.cols.push_back(static_cast<int>(dim * blk.q + bb));
+            fresh.vals.push_back(blk.b[dim * a + bb]);
+          }
+        fresh.ptr.push_back(static_cast<int>(fresh.cols.size()));
+      }
+    }
+    rows_ = std::move(fresh);
+    c.rows_s += seconds_since(t);
+  } else {
+    assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
+    c.assemble_s += seconds_since(t);
+  }
+  alive_seen_ = model.alive;
+  kind_seen_ = model.kind;
   t = Clock::now();
   value_of_dof_.assign(ndofs, std::nan(""));
   for (const auto& k : bc) {
@@ -209,7 +247,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve(const Model&
 }
 
 template <class Model, class Block>
-bool UnitOperator<Model, Block>::update_rows(const Model& model, SolveCounters& c) {
+std::vector<std::uint8_t> UnitOperator<Model, Block>::changed_nodes(const Model& model) const {
   const std::size_t n = model.nodes(), S = model.S();
   // Rows a change can reach: a node's own kind; a bond (p, s) enters m_p, theta_p and the rows of p
   // and of every node whose family holds p (theta_p in their t_ji).
@@ -226,6 +264,13 @@ bool UnitOperator<Model, Block>::update_rows(const Model& model, SolveCounters& 
     for (std::size_t s = 0; s < S; ++s)
       if (const long q = model.neighbour(p, s); q >= 0) mark[static_cast<std::size_t>(q)] = 1;
   }
+  return mark;
+}
+
+template <class Model, class Block>
+bool UnitOperator<Model, Block>::update_rows(const Model& model, SolveCounters& c) {
+  const std::size_t n = model.nodes();
+  const std::vector<std::uint8_t> mark = changed_nodes(model);
   std::vector<Block> blocks;
   SparseRow full[dim], reduced;
   std::vector<std::pair<int, SparseRow>> rows;  // reduced row -> its delta, applied below

@@ -42,6 +42,10 @@ TEST(PetscBackend, ThreePointBendingFollowsTheDirectRun) {
   // Re-solves after break events reuse the preconditioner: far fewer setups than solves.
   const int solves = petsc.extra.at("solver").at("solves").get<int>();
   EXPECT_LT(2 * num.at("pc_setups").get<int>(), solves) << num.dump();
+  // ... and recompute from the laws only the rows a change reaches (918 of 15 x 4,141 here).
+  const long long recomputed = petsc.extra.at("solver").at("rows_recomputed").get<long long>();
+  EXPECT_GT(recomputed, 0);
+  EXPECT_LT(recomputed, static_cast<long long>(solves) * static_cast<long long>(petsc.nodes) / 10);
   EXPECT_EQ(petsc.history.back().at("e_r").at("scheme1").get<double>() > 0, true);
   EXPECT_NEAR(petsc.history.back().at("e_r").at("scheme1").get<double>(), direct.history.back().at("e_r").at("scheme1").get<double>(),
               1e-6 * direct.history.back().at("e_r").at("scheme1").get<double>());

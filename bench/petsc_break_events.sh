@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The paper-resolution Brokenshire model with solver.type "petsc" through its first break events
+# (jobs/brokenshire/full_break_events.json: the paper's load increment, loaded to 2 mm, stopped by
+# fracture.max_events), timed as a user runs it, with each scheme 1 solve's wall time and
+# iterations from the result's solve_log: the cold solve, the PD seed and every break event with the
+# reused preconditioner. Usage: bench/petsc_break_events.sh BUILD_DIR [RANKS]
+set -euo pipefail
+build="$1"; ranks="${2:-2}"
+src="$(cd "$(dirname "$0")/.." && pwd)"
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+if [ "$(id -u)" -eq 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
+export OMP_NUM_THREADS=1
+echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB; load $(cut -d' ' -f1-3 /proc/loadavg); $(date -u '+%F %H:%M') UTC; $ranks ranks"
+start=$(python3 -c "import time; print(time.time())")
+mpirun --bind-to core -n "$ranks" "$build/cli/ccmpd" run -q "$src/jobs/brokenshire/full_break_events.json" > "$tmp/r.json"
+python3 - "$tmp/r.json" "$start" <<'PY'
+import json, sys, time
+wall = time.time() - float(sys.argv[2])
+r = json.load(open(sys.argv[1]))
+log = r["solve_log"]            # [step, break events so far, wall s, iterations]
+cold, rest = log[0], log[1:]
+seed = [e for e in rest if e[1] == 0]
+events = [e for e in rest if e[1] > 0]
+print(f"whole run {wall:.0f} s wall, {r['break_events']} break events, {r['broken_bonds']} broken bonds, {r['pd_nodes']} PD nodes")
+print(f"cold pure-FEM solve (step {cold[0]}): {cold[2]:.1f} s, {cold[3]} iterations")
+for e in seed:
+    print(f"PD seed (step {e[0]}): {e[2]:.1f} s, {e[3]} iterations (reused preconditioner)")
+if events:
+    t = [e[2] for e in events]
+    print(f"break events: {len(events)} re-solves, {sum(t) / len(t):.1f} s each on average ({min(t):.1f}-{max(t):.1f} s), "
+          f"{sum(e[3] for e in events) / len(events):.0f} iterations each; {100 * sum(t) / len(t) / cold[2]:.0f} % of the cold solve")
+n = r["numerics"]
+print(f"preconditioner: {n['pc_setups']} setups ({n['pc_setup_s']:.1f} s), {n['pc_rebuilds']} rebuilds; scheme 2: "
+      f"{n['scheme2']['pc_setups']} setups, {n['scheme2']['pc_rebuilds']} rebuilds; worst residual {n['worst_residual']:.2g}")
+print(f"timings: {json.dumps({k: round(v, 1) for k, v in r['timings'].items()})}")
+PY
