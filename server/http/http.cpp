@@ -2,6 +2,7 @@
 
 #include <httplib.h>
 #include <openssl/crypto.h>
+#include <sys/socket.h>
 
 #include <algorithm>
 #include <chrono>
@@ -228,6 +229,7 @@ struct HttpService::Impl {
   int workers;
   httplib::Server server;
   AllowedMethods allowed{openapi_text()};
+  int listen_fd = -1;  // the listening socket, seen by the socket-options callback before bind
   std::mutex probe_mutex;
   bool probed = false;
   std::chrono::steady_clock::time_point last_probe;
@@ -596,6 +598,14 @@ struct HttpService::Impl {
     seconds(config.write_timeout_s, [this](time_t s, time_t us) { server.set_write_timeout(s, us); });
     server.set_keep_alive_timeout(std::max(1, config.keep_alive_timeout_s));
     server.set_keep_alive_max_count(static_cast<std::size_t>(std::max(1, config.keep_alive_max)));
+    // cpp-httplib's own options set SO_REUSEPORT (a second server on the same port would share it,
+    // silently) and its listen backlog is 5 (a burst of new connections beyond it waits for a SYN
+    // retransmit, about 1 s): SO_REUSEADDR only, and the backlog is raised after bind.
+    server.set_socket_options([this](socket_t fd) {
+      int yes = 1;
+      ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+      listen_fd = fd;
+    });
     server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });
     // cpp-httplib calls both handlers outside its own try blocks: an exception escaping either
     // ends the process, so neither may throw.
@@ -660,6 +670,8 @@ HttpService::~HttpService() { stop(); }
 int HttpService::bind() {
   if (impl_->config.port == 0) impl_->port = impl_->server.bind_to_any_port(impl_->config.bind);
   else impl_->port = impl_->server.bind_to_port(impl_->config.bind, impl_->config.port) ? impl_->config.port : -1;
+  // listen() again on a listening socket sets its backlog (Linux).
+  if (impl_->port > 0 && impl_->listen_fd >= 0) ::listen(impl_->listen_fd, std::max(5, impl_->config.listen_backlog));
   return impl_->port;
 }
 

@@ -429,3 +429,75 @@ TEST(Service, ServeRefusesAnUnwritableDataDirectoryInOneLine) {
   EXPECT_EQ(std::count(log2.begin(), log2.end(), '\n'), 1) << log2;
   EXPECT_NE(log2.find("cannot create data directory"), std::string::npos) << log2;
 }
+
+namespace {
+
+/// Pids of this process's children whose command line holds word (the workers' engine runs).
+std::vector<pid_t> children_running(const std::string& word) {
+  std::vector<pid_t> out;
+  const std::string me = std::to_string(::getpid());
+  for (const auto& entry : std::filesystem::directory_iterator("/proc")) {
+    const std::string name = entry.path().filename().string();
+    if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream status(entry.path() / "status");
+    std::string line, ppid;
+    while (std::getline(status, line))
+      if (line.rfind("PPid:", 0) == 0) ppid = line.substr(line.find_first_not_of(" \t", 5));
+    if (ppid != me) continue;
+    std::string cmdline = ccmpd::test::read_file((entry.path() / "cmdline").string());
+    std::replace(cmdline.begin(), cmdline.end(), '\0', ' ');
+    if (cmdline.find(" " + word + " ") != std::string::npos) out.push_back(static_cast<pid_t>(std::stoi(name)));
+  }
+  return out;
+}
+
+}  // namespace
+
+// kill -9 of a job's child from outside (an operator, the OOM killer): the attempt is recorded as
+// "killed by signal 9 (SIGKILL)", no memory limit is blamed, and the job runs again.
+TEST(Http, AChildKilledFromOutsideIsRetried) {
+  Options o;
+  o.worker_count = 1;
+  TestServer s(o);
+  auto c = s.client();
+  json slow = json::parse(ccmpd::test::read_file(ccmpd::test::source_path("jobs/bar1d/case_e.json")));
+  slow["grid"]["dx"] = 1e-4;  // about a minute of work
+  auto r = c.Post("/v1/jobs", slow.dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string loc = r->get_header_value("Location");
+  std::vector<pid_t> pids;
+  const auto t0 = Steady::now();
+  while (pids.empty() && seconds_since(t0) < 30) {
+    pids = children_running("run");
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_EQ(pids.size(), 1u);
+  ASSERT_EQ(::kill(pids[0], SIGKILL), 0);
+  json job;
+  while (seconds_since(t0) < 60) {
+    job = json::parse(c.Get(loc.c_str())->body);
+    if (job["attempts"] == 2 && job["status"] == "running") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_EQ(job["status"], "running") << job.dump();
+  EXPECT_EQ(job["attempts"], 2) << job.dump();
+  const json history = json::parse(c.Get((loc + "/history").c_str())->body);
+  ASSERT_GE(history["attempts"].size(), 2u);
+  EXPECT_EQ(history["attempts"][0]["outcome"], "retried");
+  EXPECT_EQ(history["attempts"][0]["signal"], 9);
+  const std::string detail = history["attempts"][0]["detail"];
+  EXPECT_EQ(detail.rfind("killed by signal 9 (SIGKILL)", 0), 0u) << detail;
+  EXPECT_EQ(detail.find("memory"), std::string::npos) << detail;
+  EXPECT_EQ(c.Post((loc + "/cancel").c_str(), "", "application/json")->status, 200);
+}
+
+// The listening socket has SO_REUSEADDR, not cpp-httplib's SO_REUSEPORT: a second server on a port
+// in use is refused instead of silently sharing its connections.
+TEST(Http, ASecondServerOnTheSamePortIsRefused) {
+  TestServer s(opts_no_workers());
+  ASSERT_EQ(s.client().Get("/v1/health")->status, 200);  // listening (stop() before listen() would be lost)
+  HttpConfig hc;
+  hc.port = s.port();
+  HttpService second(s.store(), hc, nullptr, 0);
+  EXPECT_EQ(second.bind(), -1);
+}
