@@ -255,6 +255,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   r.extra["family_size"] = model.S();
   r.extra["solve_log"] = std::move(solve_log);
   r.extra["seed_nodes"] = scene.seed_zone.size();
+  if (petsc) cnt.rows_recomputed = s1.sum_over_ranks(cnt.rows_recomputed);  // each rank recomputes its own rows
   r.extra["solver"] = {{"name", s1.backend_name()},
                        {"type", petsc ? "petsc" : iterative ? "iterative" : "direct"},
                        {"update", update_mode_name(P.solver.update)},

@@ -57,6 +57,8 @@ class UnitOperator {
   long long nnz() const { return system_ ? nnz_ : K0_.nonZeros(); }
   std::size_t free_dofs() const { return system_ ? free_dofs_ : sys_.free_dofs.size(); }
   std::string backend_name() const { return system_ ? system_->name() : backend_->name(); }
+  /// `v` summed over the MPI ranks (the distributed backend's counters are per rank; v otherwise).
+  long long sum_over_ranks(long long v) const { return system_ ? system_->sum(v) : v; }
   /// The distributed backend's numerics block (null for the others).
   nlohmann::json system_numerics() const { return system_ ? system_->numerics() : nlohmann::json(nullptr); }
 
