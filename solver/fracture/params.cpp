@@ -10,6 +10,10 @@ const char* update_mode_name(UpdateMode m) {
   return m == UpdateMode::woodbury ? "woodbury" : m == UpdateMode::gmres ? "gmres" : "refactorize";
 }
 
+const char* switching_scheme_name(SwitchingScheme s) {
+  return s == SwitchingScheme::e_r ? "e_r" : s == SwitchingScheme::d2 ? "d2" : "scheme1";
+}
+
 namespace {
 
 UpdateMode update_mode(const std::string& s, UpdateMode fallback) {
@@ -50,6 +54,15 @@ void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Param
   s.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
   s.tolerance = so.value("tolerance", 1e-10);
   s.max_iterations = static_cast<int>(so.value("max_iterations", 5000.0));
+  const json& sw = object_or_empty(d, "switching");
+  SwitchingParams& w = p.switching;
+  const std::string scheme = sw.value("scheme", std::string("scheme1"));
+  w.scheme = scheme == "e_r" ? SwitchingScheme::e_r : scheme == "d2" ? SwitchingScheme::d2 : SwitchingScheme::scheme1;
+  w.e_r_target = sw.value("e_r_target", 0.0);
+  w.max_pd_nodes = static_cast<long long>(sw.value("max_pd_nodes", 0.0));
+  w.d2_threshold = sw.value("d2_threshold", 0.0);
+  w.centres = static_cast<int>(sw.value("centres", 1.0));
+  w.post_scheme1 = sw.value("post_scheme1", true);
   p.snapshot_steps = snapshot_steps(d, p.steps, defaults.snapshot_count);
 }
 
@@ -66,6 +79,19 @@ std::vector<Error> check_params(const json& d, const Params& p, const char* scen
                                               "warm-starts every solve instead; use \"refactorize\" or leave fracture.update out)"});
   if (p.steps < 1) errors.push_back({"/loading/steps", "must be at least 1"});
   if ((has_G0 || fr.contains("s0")) && !(p.s0 > 0.0)) errors.push_back({"/fracture/s0", "the critical stretch must be positive"});
+  // The schema bounds the values; these are the keys a scheme cannot run without (and a defence
+  // for documents that bypass the schema).
+  const json& sw = object_or_empty(d, "switching");
+  const SwitchingParams& w = p.switching;
+  if (w.scheme == SwitchingScheme::e_r && !(w.e_r_target > 0.0))
+    errors.push_back({"/switching/e_r_target", sw.contains("e_r_target")
+                                                   ? "must be positive (the e_r of (89)/(91) the growth aims at)"
+                                                   : "switching.scheme \"e_r\" needs the target e_r (a positive number)"});
+  if (w.scheme == SwitchingScheme::d2 && !(w.d2_threshold > 0.0))
+    errors.push_back({"/switching/d2_threshold", sw.contains("d2_threshold") ? "must be positive (a D^2(u) of (90), 1/m)"
+                                                                            : "switching.scheme \"d2\" needs the D^2(u) threshold (a positive number)"});
+  if (w.max_pd_nodes < 0) errors.push_back({"/switching/max_pd_nodes", "must be at least 0 (0: no budget)"});
+  if (w.centres < 1) errors.push_back({"/switching/centres", "must be at least 1"});
   return errors;
 }
 
@@ -81,6 +107,20 @@ json describe(const Params& p) {
           {"update_rank", s.update_rank},
           {"update_new_rows", s.update_new_rows},
           {"update_iterations", s.update_iterations}};
+}
+
+json describe_switching(const SwitchingParams& s) {
+  json j = {{"scheme", switching_scheme_name(s.scheme)}};
+  if (s.scheme == SwitchingScheme::e_r) {
+    j["e_r_target"] = s.e_r_target;
+    j["centres"] = s.centres;
+  }
+  if (s.scheme == SwitchingScheme::d2) j["d2_threshold"] = s.d2_threshold;
+  if (s.adaptive()) {
+    j["max_pd_nodes"] = s.max_pd_nodes;
+    j["post_scheme1"] = s.post_scheme1;
+  }
+  return j;
 }
 
 }  // namespace ccmpd::fracture

@@ -32,6 +32,23 @@ struct SolverParams {
   bool metis = false;                // direct: METIS ordering
 };
 
+/// switching.scheme: how the run's own typing grows beyond the PD seed. Every scheme switches the
+/// FEM nodes within delta of broken bonds (scheme 1 of section 5.1: a broken bond must lie in PD);
+/// "e_r" then adds nodes where the out-of-balance (89)/(91) comes from until e_r <= e_r_target,
+/// "d2" adds the FEM nodes whose D^2(u) (90) exceeds d2_threshold (section 6's adaptivity).
+enum class SwitchingScheme { scheme1, e_r, d2 };
+const char* switching_scheme_name(SwitchingScheme s);
+
+struct SwitchingParams {
+  SwitchingScheme scheme = SwitchingScheme::scheme1;
+  double e_r_target = 0.0;           // "e_r": grow while e_r of the run's typing is above this
+  long long max_pd_nodes = 0;        // "e_r", "d2": adaptive growth stops at this many PD nodes (0: no budget)
+  double d2_threshold = 0.0;         // "d2": FEM nodes with D^2(lambda u1) above this become PD
+  int centres = 1;                   // "e_r": nodes of largest spurious reaction grown per re-solve
+  bool post_scheme1 = true;          // "e_r", "d2": also post-process each step with the scheme 1 typing
+  bool adaptive() const { return scheme != SwitchingScheme::scheme1; }
+};
+
 /// The scene's defaults where the spec is silent.
 struct Defaults {
   double final_displacement = 0.0;
@@ -55,6 +72,7 @@ struct Params {
   double seed_fraction = 0.5;        // seed when the FEM field stretches a tip bond to this * s0
   bool scheme2 = true;               // post-process with the scheme 2 typing (2 delta)
   SolverParams solver;
+  SwitchingParams switching;         // spec section `switching`
   std::vector<int> snapshot_steps;   // steps whose node fields go to the run file
 };
 
@@ -63,10 +81,14 @@ struct Params {
 void read_params(const nlohmann::json& d, const Defaults& defaults, double s0_of_G0, Params& p);
 
 /// The refusals common to both crack scenes: G0 or s0 present, a positive s0, at least one step,
-/// and a fracture.update that the solver type has.
+/// a fracture.update that the solver type has, and the keys a switching scheme needs (a positive
+/// switching.e_r_target with "e_r", a positive switching.d2_threshold with "d2").
 std::vector<Error> check_params(const nlohmann::json& d, const Params& p, const char* scene);
 
 /// The `fracture` block of the result's scene_parameters.
 nlohmann::json describe(const Params& p);
+
+/// The `switching` block of the result's scene_parameters.
+nlohmann::json describe_switching(const SwitchingParams& s);
 
 }  // namespace ccmpd::fracture

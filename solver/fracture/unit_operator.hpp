@@ -38,6 +38,10 @@ class UnitOperator {
   std::vector<double> u, F;
   LastSolve last;
   long long nnz() const { return K0_.nonZeros(); }
+  /// Column sums of one component's rows of the current K (K0 plus the changed rows):
+  /// c_k = sum_i K_(dim i + component), k. With F = K u, sum_i F_(dim i + component) = sum_k c_k u_k,
+  /// so c_k u_k is dof k's share of that component's out-of-balance (the adaptive switching law).
+  std::vector<double> column_sums(std::size_t component) const;
   std::size_t free_dofs() const { return sys_.free_dofs.size(); }
   std::string backend_name() const { return backend_->name(); }
 
@@ -64,6 +68,21 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
   F = apply_operator(K0_, u);
   for (const auto& [dof, row] : patch_)
     for (std::size_t t = 0; t < row.cols.size(); ++t) F[dof] += row.vals[t] * u[static_cast<std::size_t>(row.cols[t])];
+}
+
+template <class Model, class Block>
+std::vector<double> UnitOperator<Model, Block>::column_sums(std::size_t component) const {
+  const auto rows = static_cast<std::size_t>(K0_.rows());
+  std::vector<double> c(static_cast<std::size_t>(K0_.cols()), 0.0);
+  const int* outer = K0_.outerIndexPtr();
+  const int* ci = K0_.innerIndexPtr();
+  const double* cv = K0_.valuePtr();
+  for (std::size_t dof = component; dof < rows; dof += dim)
+    for (int k = outer[dof]; k < outer[dof + 1]; ++k) c[static_cast<std::size_t>(ci[k])] += cv[k];
+  for (const auto& [dof, row] : patch_)
+    if (dof % dim == component)
+      for (std::size_t t = 0; t < row.cols.size(); ++t) c[static_cast<std::size_t>(row.cols[t])] += row.vals[t];
+  return c;
 }
 
 template <class Model, class Block>

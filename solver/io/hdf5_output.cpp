@@ -51,12 +51,13 @@ bool write_string(hid_t loc, const std::string& name, const std::string& text) {
   return H5Dwrite(set.id, type.id, H5S_ALL, H5S_ALL, H5P_DEFAULT, text.empty() ? "" : text.c_str()) >= 0;
 }
 
-// History columns: numbers -> one value per step; objects of numbers -> key_sub; arrays -> k columns.
+// History columns: numbers -> one value per step (booleans as 0/1, e.g. target_met); objects of
+// numbers -> key_sub; arrays -> k columns.
 std::map<std::string, std::vector<double>> history_columns(const nlohmann::json& history, std::map<std::string, int>& width) {
   std::map<std::string, std::vector<double>> cols;
   auto add = [&](const std::string& key, const nlohmann::json& v) {
-    if (v.is_number()) {
-      cols[key].push_back(v.get<double>());
+    if (v.is_number() || v.is_boolean()) {
+      cols[key].push_back(v.is_boolean() ? (v.get<bool>() ? 1.0 : 0.0) : v.get<double>());
       width[key] = 1;
     } else if (v.is_array() && !v.empty() && v[0].is_number()) {
       for (const auto& x : v) cols[key].push_back(x.get<double>());

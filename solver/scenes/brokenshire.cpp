@@ -182,6 +182,7 @@ namespace {
 // the notch tip line, the PD-capable core, the crack front (farthest broken-bond midpoint from the
 // notch tip line) and e_r (91).
 struct Scene {
+  static constexpr std::size_t reaction_component = 2;  // (91): the vertical reactions
   const lps3d::Model& model;
   const Params& P;
   std::vector<DofConstraint> bc{};
@@ -193,6 +194,27 @@ struct Scene {
   std::vector<NodeKind> switch_nodes(const std::vector<NodeKind>& kind, const std::vector<std::uint8_t>& has_broken, double radius,
                                      std::size_t& blocked) const {
     return brokenshire::switch_nodes(model, kind, has_broken, allowed, radius, blocked);
+  }
+  /// The nodes one grid step from p (the 3 x 3 x 3 block without p) in the uniform core, active.
+  template <class Visit>
+  void layer(std::size_t p, Visit&& visit) const {
+    const auto q0 = model.mesh.ijk(p);
+    for (long dk = -1; dk <= 1; ++dk)
+      for (long dj = -1; dj <= 1; ++dj)
+        for (long di = -1; di <= 1; ++di) {
+          if (di == 0 && dj == 0 && dk == 0) continue;
+          const long o[3] = {di, dj, dk};
+          std::array<std::size_t, 3> t{};
+          bool inside = true;
+          for (std::size_t a = 0; a < 3; ++a) {
+            const long v = static_cast<long>(q0[a]) + o[a];
+            inside = inside && v >= static_cast<long>(model.mesh.core_lo[a]) && v <= static_cast<long>(model.mesh.core_hi[a]);
+            t[a] = static_cast<std::size_t>(std::max(0L, v));
+          }
+          if (!inside) continue;
+          const std::size_t q = model.mesh.index(t[0], t[1], t[2]);
+          if (model.node_active[q] != 0) visit(q);
+        }
   }
   void on_break(std::size_t p, std::size_t q) {
     const auto xp = model.mesh.x(p), xq = model.mesh.x(q);
@@ -309,6 +331,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       {"mesh", {{"core_min", P.core_min}, {"core_max", P.core_max}, {"growth", P.growth}, {"h_max", P.h_max}}},
       {"loading", {{"final_displacement", P.final_displacement}, {"steps", P.steps}}},
       {"fracture", fracture::describe(P)},
+      {"switching", fracture::describe_switching(P.switching)},
       {"snapshot_steps", P.snapshot_steps}};
   r.timings.total_s = seconds_since(t0);
   progress.report(1.0, "done");

@@ -65,7 +65,10 @@ double memory_bytes(const Spec& spec) {
   const json& fr = object_or_empty(spec.doc, "fracture");
   const bool woodbury = fr.value("update", std::string("woodbury")) == "woodbury";
   const double W = woodbury ? 2.0 * 2.0 * n * fr.value("update_rank", 600.0) * 8.0 : 0.0;
-  return 2.0 * nnz * (40.0 + 4.0 * 8.0) + n * (2.0 * S + 30.0 * 8.0) + W;
+  // An adaptive switching.scheme post-processes the scheme 1 typing with a third operator.
+  const json& sw = object_or_empty(spec.doc, "switching");
+  const double operators = sw.value("scheme", std::string("scheme1")) != "scheme1" && sw.value("post_scheme1", true) ? 3.0 : 2.0;
+  return operators * (nnz * (40.0 + 4.0 * 8.0) + W / 2.0) + n * (2.0 * S + 30.0 * 8.0);
 }
 
 bool crosses_precrack(double xp, double yp, double xq, double yq, double xc, double a) {
@@ -121,9 +124,11 @@ namespace {
 // What the driver needs of this scene: supports A (pinned), B (roller), the load at C, the seed
 // zone around the pre-crack tip, the crack tip (highest broken-bond midpoint) and e_r (89).
 struct Scene {
+  static constexpr std::size_t reaction_component = 1;  // (89): the vertical reactions
   const lps::Model& model;
   std::vector<DofConstraint> bc{};
   std::vector<std::size_t> seed_zone{};
+  std::vector<std::uint8_t> allowed{};  // every node may be PD
   std::size_t nA = 0, nB = 0, nC = 0;
   double tip_x = 0.0, tip_y = 0.0;
   std::vector<double> area0{};  // bond area inside the grid per node, for the damage
@@ -132,6 +137,16 @@ struct Scene {
                                      std::size_t& blocked) const {
     blocked = 0;
     return three_point_bending::switch_nodes(model, kind, has_broken, radius);
+  }
+  /// The nodes one grid step from p (the 3 x 3 block without p), inside the grid.
+  template <class Visit>
+  void layer(std::size_t p, Visit&& visit) const {
+    const long nx = static_cast<long>(model.nx()), ny = static_cast<long>(model.ny());
+    const long i = static_cast<long>(p) % nx, j = static_cast<long>(p) / nx;
+    for (long dj = -1; dj <= 1; ++dj)
+      for (long di = -1; di <= 1; ++di)
+        if ((di != 0 || dj != 0) && i + di >= 0 && i + di < nx && j + dj >= 0 && j + dj < ny)
+          visit(static_cast<std::size_t>((j + dj) * nx + i + di));
   }
   void on_break(std::size_t p, std::size_t q) {
     const double my = 0.5 * (model.y(p) + model.y(q));
@@ -176,6 +191,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
   const std::size_t n = model.nodes(), S = model.S();
   const double dx = grid.dx;
   Scene scene{.model = model};
+  scene.allowed.assign(n, 1);
 
   // Pre-crack: the cell-centre line x_c nearest above crack_x, from y = 0 to crack_length. FEM: its
   // column of cells is removed (a notch one cell wide); PD: every bond crossing the segment is cut.
@@ -235,6 +251,7 @@ Outcome<Result> run(const Spec& spec, Progress& progress) {
       {"loading", {{"final_displacement", P.final_displacement}, {"steps", P.steps}}},
       {"precrack", {{"x", P.crack_x}, {"x_line", xc}, {"length", a0}}},
       {"fracture", fracture::describe(P)},
+      {"switching", fracture::describe_switching(P.switching)},
       {"snapshot_steps", P.snapshot_steps}};
   r.timings.total_s = seconds_since(t0);
   progress.report(1.0, "done");
