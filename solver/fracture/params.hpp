@@ -35,7 +35,8 @@ struct SolverParams {
 /// switching.scheme: how the run's own typing grows beyond the PD seed. Every scheme switches the
 /// FEM nodes within delta of broken bonds (scheme 1 of section 5.1: a broken bond must lie in PD);
 /// "e_r" then adds nodes where the out-of-balance (89)/(91) comes from until e_r <= e_r_target,
-/// "d2" adds the FEM nodes whose D^2(u) (90) exceeds d2_threshold (section 6's adaptivity).
+/// "d2" grows the PD region into the FEM nodes next to it whose D^2(u) (90) exceeds d2_threshold
+/// (section 6's adaptivity; the laws in adaptive_switching.hpp).
 enum class SwitchingScheme { scheme1, e_r, d2 };
 const char* switching_scheme_name(SwitchingScheme s);
 
@@ -43,7 +44,7 @@ struct SwitchingParams {
   SwitchingScheme scheme = SwitchingScheme::scheme1;
   double e_r_target = 0.0;           // "e_r": grow while e_r of the run's typing is above this
   long long max_pd_nodes = 0;        // "e_r", "d2": adaptive growth stops at this many PD nodes (0: no budget)
-  double d2_threshold = 0.0;         // "d2": FEM nodes with D^2(lambda u1) above this become PD
+  double d2_threshold = 0.0;         // "d2": FEM nodes next to PD with D^2(lambda u1) above this become PD
   int centres = 1;                   // "e_r": nodes of largest spurious reaction grown per re-solve
   bool post_scheme1 = true;          // "e_r", "d2": also post-process each step with the scheme 1 typing
   bool adaptive() const { return scheme != SwitchingScheme::scheme1; }
