@@ -30,6 +30,8 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
     exit 1
   fi
   bash tests/cli/bad_specs.sh build-asan/cli/ccmpd tests/specs/bad
+  # The server under ASan + UBSan against 1,000 hostile requests (tests/hostile/requests.py).
+  python3 tests/hostile/requests.py build-asan/cli/ccmpd . 1000
 fi
 
 if [ "${CCMPD_SKIP_FUZZ:-0}" != "1" ] && command -v clang++ >/dev/null; then

@@ -19,6 +19,8 @@ add_executable(ccmpd_tests
 # Hex8, 3D state-based PD, brokenshire.
 target_sources(ccmpd_tests PRIVATE unit/test_hex8.cpp verification/test_state_based_3d.cpp regression/test_brokenshire.cpp
   verification/test_brokenshire_small.cpp unit/test_pddo_3d.cpp)
+# Adaptive switching (switching.scheme "e_r" and "d2") in 2D and 3D.
+target_sources(ccmpd_tests PRIVATE verification/test_adaptive_switching.cpp)
 target_link_libraries(ccmpd_tests PRIVATE ccmpd_solver ccmpd_cli_output GTest::gtest_main)
 target_compile_definitions(ccmpd_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_include_directories(ccmpd_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -88,6 +90,10 @@ target_compile_definitions(ccmpd_stability_tests PRIVATE CCMPD_SOURCE_DIR="${CMA
 target_include_directories(ccmpd_stability_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(ccmpd_stability_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 add_test(NAME stability_resource_guard_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/stability/resource_guard.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+# Hostile HTTP requests against one server (bad UTF-8 and control bytes in paths, queries, headers and
+# JSON strings, deep nesting, amplifying studies, wrong methods, slow-loris and idle connections).
+add_test(NAME hostile_requests COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/hostile/requests.py $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR} 1000)
+set_tests_properties(hostile_requests PROPERTIES TIMEOUT 300)
 add_test(NAME hostile_input COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run.py $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR} 1000)
 set_tests_properties(hostile_input PROPERTIES TIMEOUT 600)
 

@@ -21,9 +21,53 @@ Error invalid(std::string pointer, std::string reason) { return Error{std::move(
 
 std::string sweep_pointer(const std::string& key) { return "/sweep/" + escape_pointer_token(key); }
 
+/// The reference tokens of an RFC 6901 pointer, unescaped (~1 is '/', ~0 is '~').
+std::vector<std::string> pointer_tokens(const std::string& pointer) {
+  std::vector<std::string> out;
+  std::size_t at = 1;
+  while (at <= pointer.size() && !pointer.empty()) {
+    const std::size_t next = pointer.find('/', at);
+    std::string t = pointer.substr(at, next == std::string::npos ? std::string::npos : next - at);
+    for (std::size_t k = 0; (k = t.find('~', k)) != std::string::npos; ++k) t.replace(k, 2, t.compare(k, 2, "~1") == 0 ? "/" : "~");
+    out.push_back(std::move(t));
+    if (next == std::string::npos) break;
+    at = next + 1;
+  }
+  return out;
+}
+
+/// A sweep may replace an array element or append one (index = size or "-"), never pad an array:
+/// "/pd_region/min/1000000" would otherwise allocate a million nulls in every point.
+bool pads_an_array(const json& doc, const std::string& pointer, std::string& why) {
+  const json* node = &doc;  // null once the pointer leaves what exists: the rest is created
+  for (const std::string& t : pointer_tokens(pointer)) {
+    const bool numeric = !t.empty() && t.size() <= 9 && t.find_first_not_of("0123456789") == std::string::npos;
+    if (node != nullptr && node->is_array()) {
+      if (t == "-") { node = nullptr; continue; }
+      if (!numeric || std::stoul(t) > node->size()) {
+        why = "array index '" + t + "' is past the end of an array of " + std::to_string(node->size()) +
+              " (a sweep may replace an element or append one at index " + std::to_string(node->size()) + ")";
+        return true;
+      }
+      node = std::stoul(t) == node->size() ? nullptr : &(*node)[std::stoul(t)];
+    } else if (node != nullptr && node->is_object()) {
+      node = node->contains(t) ? &(*node)[t] : nullptr;
+    } else {
+      // Created below a missing (or scalar) value: a numeric token makes an array of that many nulls.
+      if (t.find_first_not_of("0123456789") == std::string::npos && t != "0") {
+        why = "array index '" + t + "' below a value that does not exist yet (only 0 can start a new array)";
+        return true;
+      }
+      node = nullptr;
+    }
+  }
+  return false;
+}
+
 /// Writes value at pointer into doc (null removes the key).
 bool apply(json& doc, const std::string& pointer, const json& value, std::string& why) {
   try {
+    if (pads_an_array(doc, pointer, why)) return false;
     const json::json_pointer ptr(pointer);
     if (value.is_null()) {
       if (doc.contains(ptr)) {

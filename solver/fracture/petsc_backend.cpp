@@ -160,6 +160,12 @@ class PetscSolver final : public SystemSolver {
     return total;
   }
 
+  std::vector<double> sum(const std::vector<double>& mine) override {
+    std::vector<double> total(mine.size(), 0.0);
+    MPI_Allreduce(mine.data(), total.data(), static_cast<int>(mine.size()), MPI_DOUBLE, MPI_SUM, PETSC_COMM_WORLD);
+    return total;
+  }
+
   std::string name() const override {
     return "PETSc " + std::to_string(PETSC_VERSION_MAJOR) + "." + std::to_string(PETSC_VERSION_MINOR) + "." +
            std::to_string(PETSC_VERSION_SUBMINOR) + " " + ksp_description() + " on " + std::to_string(size_) +

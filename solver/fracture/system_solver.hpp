@@ -43,6 +43,8 @@ class SystemSolver {
   virtual std::vector<double> all_gather(const std::vector<double>& mine, std::size_t total) = 0;
   /// The sum of `mine` over the ranks.
   virtual long long sum(long long mine) = 0;
+  /// The element-wise sum of `mine` over the ranks (every rank passes a vector of the same size).
+  virtual std::vector<double> sum(const std::vector<double>& mine) = 0;
   /// What the result's solver block calls this backend.
   virtual std::string name() const = 0;
   /// The solver block's `numerics`: iterations, residuals, preconditioner setups and times.

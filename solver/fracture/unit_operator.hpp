@@ -61,6 +61,11 @@ class UnitOperator {
   long long sum_over_ranks(long long v) const { return system_ ? system_->sum(v) : v; }
   /// The distributed backend's numerics block (null for the others).
   nlohmann::json system_numerics() const { return system_ ? system_->numerics() : nlohmann::json(nullptr); }
+  /// Column sums of one component's rows of the current K (K0 plus the changed rows):
+  /// c_k = sum_i K_(dim i + component), k. With F = K u, sum_i F_(dim i + component) = sum_k c_k u_k,
+  /// so c_k u_k is dof k's share of that component's out-of-balance (the adaptive switching law).
+  /// Distributed: each rank sums its own rows, then the sums are added over the ranks (collective).
+  std::vector<double> column_sums(std::size_t component) const;
 
  private:
   const SolverParams& P_;
@@ -209,6 +214,29 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
   F = apply_operator(K0_, u);
   for (const auto& [dof, row] : patch_)
     for (std::size_t t = 0; t < row.cols.size(); ++t) F[dof] += row.vals[t] * u[static_cast<std::size_t>(row.cols[t])];
+}
+
+template <class Model, class Block>
+std::vector<double> UnitOperator<Model, Block>::column_sums(std::size_t component) const {
+  if (system_) {
+    std::vector<double> c(F.size(), 0.0);
+    for (std::size_t i = 0; i < rows_.rows(); ++i)
+      if ((rows_.first_dof + i) % dim == component)
+        for (int k = rows_.ptr[i]; k < rows_.ptr[i + 1]; ++k)
+          c[static_cast<std::size_t>(rows_.cols[static_cast<std::size_t>(k)])] += rows_.vals[static_cast<std::size_t>(k)];
+    return system_->sum(c);
+  }
+  const auto rows = static_cast<std::size_t>(K0_.rows());
+  std::vector<double> c(static_cast<std::size_t>(K0_.cols()), 0.0);
+  const int* outer = K0_.outerIndexPtr();
+  const int* ci = K0_.innerIndexPtr();
+  const double* cv = K0_.valuePtr();
+  for (std::size_t dof = component; dof < rows; dof += dim)
+    for (int k = outer[dof]; k < outer[dof + 1]; ++k) c[static_cast<std::size_t>(ci[k])] += cv[k];
+  for (const auto& [dof, row] : patch_)
+    if (dof % dim == component)
+      for (std::size_t t = 0; t < row.cols.size(); ++t) c[static_cast<std::size_t>(row.cols[t])] += row.vals[t];
+  return c;
 }
 
 template <class Model, class Block>

@@ -179,3 +179,20 @@ TEST(PaperStudies, Table9IsTheM8PlateCases) {
     EXPECT_EQ((*points)[i].spec, c) << cases[i];
   }
 }
+
+TEST(Sweep, AnIndexPastTheEndOfAnArrayIsRefusedNotPadded) {
+  // 480 bytes that asked for a million nulls in every point (hostile_requests found it).
+  for (const char* key : {"/pd_region/min/1000000", "/pd_region/min/99999999999", "/pd_region/min/2", "/new/5"}) {
+    auto out = expand_sweep(json{{"base", case_e()}, {"sweep", {{key, {1}}}}}, 100);
+    ASSERT_FALSE(out) << key;
+    EXPECT_NE(out.errors()[0].reason.find("array index"), std::string::npos) << key << ": " << out.errors()[0].reason;
+  }
+  // Replacing an element, appending at the end (index = size or "-") and a new key still work.
+  for (const char* key : {"/pd_region/min/0", "/pd_region/min/1", "/pd_region/min/-", "/new/0", "/displacement/params/b"}) {
+    auto out = expand_sweep(json{{"base", case_e()}, {"sweep", {{key, {7}}}}}, 100);
+    ASSERT_TRUE(out) << key << ": " << ccmpd::format_errors(out.errors());
+  }
+  auto appended = expand_sweep(json{{"base", case_e()}, {"sweep", {{"/pd_region/min/1", {7}}}}}, 100);
+  ASSERT_TRUE(appended);
+  EXPECT_EQ((*appended)[0].spec["pd_region"]["min"], json::array({10, 7}));
+}
