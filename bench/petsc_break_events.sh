@@ -10,7 +10,7 @@ src="$(cd "$(dirname "$0")/.." && pwd)"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 if [ "$(id -u)" -eq 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
 export OMP_NUM_THREADS=1
-echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB; load $(cut -d' ' -f1-3 /proc/loadavg); $(date -u '+%F %H:%M') UTC; $ranks ranks"
+echo "machine: $(getconf _NPROCESSORS_ONLN) cores, $(free -g | awk '/Mem:/{print $2}') GB; load $(cut -d' ' -f1-3 /proc/loadavg); $(date -u '+%F %H:%M') UTC; $ranks ranks"
 start=$(python3 -c "import time; print(time.time())")
 mpirun --bind-to core -n "$ranks" "$build/cli/ccmpd" run -q "$src/jobs/brokenshire/full_break_events.json" > "$tmp/r.json"
 python3 - "$tmp/r.json" "$start" <<'PY'

@@ -21,14 +21,14 @@ d = json.load(open(sys.argv[1]))   # one step too small to seed: the pure-FEM so
 d["solver"] = json.loads(sys.argv[3])
 json.dump(d, open(sys.argv[2], "w"))
 PY
-echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB; load $(cut -d' ' -f1-3 /proc/loadavg); $(date -u +%F)"
+echo "machine: $(getconf _NPROCESSORS_ONLN) cores, $(free -g | awk '/Mem:/{print $2}') GB; load $(cut -d' ' -f1-3 /proc/loadavg); $(date -u +%F)"
 for n in ${ranks[*]}; do
   start=$(python3 -c "import time; print(time.time())")
   mpirun --bind-to core -n "$n" "$ccmpd" run -q "$tmp/cold.json" --out "$tmp/out$n" > "$tmp/r$n.json" &
   pid=$!
   peak=0
   while kill -0 "$pid" 2>/dev/null; do
-    kb=$(ps -C ccmpd -o rss= | awk '{s+=$1} END {print s+0}')
+    kb=$(ps -C ccmpd -o rss= | awk '{s+=$1} END {print s+0}' || true)  # ps fails while no rank runs yet
     [ "$kb" -gt "$peak" ] && peak=$kb
     sleep 0.2
   done

@@ -18,8 +18,10 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   # The two engine test programs in parallel (2 cores); each prints its own gtest summary.
   # BrokenshireCrackPath (2 min in Release) repeats the code paths of Brokenshire.* on a longer
   # run; under ASan it would add ~6 min, so it runs in the Release stage only, as does
-  # BrokenshireCoarseUpdate (two coarse 3D runs, Woodbury against refactorization).
-  ./build-asan/tests/ccmpd_tests --gtest_filter='-BrokenshireCrackPath.*:BrokenshireCoarseUpdate.*' > build-asan/engine-tests.log 2>&1 & engine=$!
+  # BrokenshireCoarseUpdate (two coarse 3D runs, Woodbury against refactorization), and so does
+  # AdaptiveSwitchingThroughDepth (52 s in Release, 4.5 min under ASan: the code paths of
+  # AdaptiveSwitching.* on the whole through-depth run).
+  ./build-asan/tests/ccmpd_tests --gtest_filter='-BrokenshireCrackPath.*:BrokenshireCoarseUpdate.*:AdaptiveSwitchingThroughDepth.*' > build-asan/engine-tests.log 2>&1 & engine=$!
   ./build-asan/tests/ccmpd_stability_tests > build-asan/stability-tests.log 2>&1 & stability=$!
   status=0
   wait "$engine" || status=1

@@ -50,6 +50,24 @@ for n in 1 2; do
   compare "$tmp/bt_direct.out" "$tmp/bt_petsc$n.out" F_A F_B F_C F_D
 done
 
+# The e_r-controlled switching (its column sums are added over the ranks) on 2 ranks: the same
+# bond states, typings and target_met at every step as the direct run.
+python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; d["solver"]={"type":sys.argv[2]}; json.dump(d,open(sys.argv[3],"w"))' \
+  "$src/jobs/three_point_bending/coarse.json" direct "$tmp/er_direct.json"
+python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; d["solver"]={"type":sys.argv[2]}; json.dump(d,open(sys.argv[3],"w"))' \
+  "$src/jobs/three_point_bending/coarse.json" petsc "$tmp/er_petsc.json"
+"$ccmpd" run -q "$tmp/er_direct.json" > "$tmp/er_direct.out"
+"${mpi[@]}" -n 2 "$ccmpd" run -q "$tmp/er_petsc.json" > "$tmp/er_petsc2.out"
+compare "$tmp/er_direct.out" "$tmp/er_petsc2.out" F_A F_B F_C
+python3 - "$tmp/er_direct.out" "$tmp/er_petsc2.out" <<'PY'
+import json, sys
+d, p = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
+assert [h.get("target_met") for h in p["history"]] == [h.get("target_met") for h in d["history"]]
+assert p["switching"]["adaptive_solves"] == d["switching"]["adaptive_solves"] > 0, (p["switching"], d["switching"])
+print(f"  e_r switching on 2 ranks: {p['switching']['target_met_steps']} of {p['switching']['coupled_steps']} coupled steps met, "
+      f"{p['switching']['adaptive_solves']} adaptive solves, as the direct run")
+PY
+
 # A bad option: exit 2, the pointer named once (rank 0 speaks), nothing on stdout.
 with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"petsc","petsc_options":"-ksp_typo 3"}' "$tmp/bad.json"
 set +e
