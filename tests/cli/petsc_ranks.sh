@@ -52,10 +52,10 @@ done
 
 # The e_r-controlled switching (its column sums are added over the ranks) on 2 ranks: the same
 # bond states, typings and target_met at every step as the direct run.
-python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; d["solver"]={"type":sys.argv[2]}; json.dump(d,open(sys.argv[3],"w"))' \
-  "$src/jobs/three_point_bending/coarse.json" direct "$tmp/er_direct.json"
-python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; d["solver"]={"type":sys.argv[2]}; json.dump(d,open(sys.argv[3],"w"))' \
-  "$src/jobs/three_point_bending/coarse.json" petsc "$tmp/er_petsc.json"
+python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; json.dump(d,open(sys.argv[2],"w"))' \
+  "$src/jobs/three_point_bending/coarse.json" "$tmp/er_base.json"
+with_solver "$tmp/er_base.json" '{"type":"direct"}' "$tmp/er_direct.json"
+with_solver "$tmp/er_base.json" '{"type":"petsc"}' "$tmp/er_petsc.json"
 "$ccmpd" run -q "$tmp/er_direct.json" > "$tmp/er_direct.out"
 "${mpi[@]}" -n 2 "$ccmpd" run -q "$tmp/er_petsc.json" > "$tmp/er_petsc2.out"
 compare "$tmp/er_direct.out" "$tmp/er_petsc2.out" F_A F_B F_C
