@@ -15,20 +15,25 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCMPD_SANITIZE=ON -DCCMPD_BENCH=OFF >/dev/null
   cmake --build build-asan -j"$jobs" --target ccmpd ccmpd_tests ccmpd_stability_tests
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-  # The two engine test programs in parallel (2 cores); each prints its own gtest summary.
+  # The engine tests in two gtest shards (2 cores), then the stability tests (3 s); each log ends
+  # with its own gtest summary.
   # BrokenshireCrackPath (2 min in Release) repeats the code paths of Brokenshire.* on a longer
   # run; under ASan it would add ~6 min, so it runs in the Release stage only, as does
   # BrokenshireCoarseUpdate (two coarse 3D runs, Woodbury against refactorization), and so does
   # AdaptiveSwitchingThroughDepth (52 s in Release, 4.5 min under ASan: the code paths of
   # AdaptiveSwitching.* on the whole through-depth run).
-  ./build-asan/tests/ccmpd_tests --gtest_filter='-BrokenshireCrackPath.*:BrokenshireCoarseUpdate.*:AdaptiveSwitchingThroughDepth.*' > build-asan/engine-tests.log 2>&1 & engine=$!
-  ./build-asan/tests/ccmpd_stability_tests > build-asan/stability-tests.log 2>&1 & stability=$!
+  filter='-BrokenshireCrackPath.*:BrokenshireCoarseUpdate.*:AdaptiveSwitchingThroughDepth.*'
+  pids=()
+  for shard in 0 1; do
+    GTEST_TOTAL_SHARDS=2 GTEST_SHARD_INDEX=$shard OMP_NUM_THREADS=1 \
+      ./build-asan/tests/ccmpd_tests --gtest_filter="$filter" > "build-asan/engine-tests-$shard.log" 2>&1 & pids+=($!)
+  done
   status=0
-  wait "$engine" || status=1
-  wait "$stability" || status=1
-  tail -n 3 build-asan/engine-tests.log build-asan/stability-tests.log
+  for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+  ./build-asan/tests/ccmpd_stability_tests > build-asan/stability-tests.log 2>&1 || status=1
+  for log in build-asan/engine-tests-0.log build-asan/engine-tests-1.log build-asan/stability-tests.log; do tail -n 3 "$log"; done
   if [ "$status" -ne 0 ]; then
-    grep -E "FAILED|ERROR: AddressSanitizer|runtime error" -A 20 build-asan/*-tests.log | head -n 200
+    grep -E "FAILED|ERROR: AddressSanitizer|runtime error" -A 20 build-asan/*-tests*.log | head -n 200
     exit 1
   fi
   bash tests/cli/bad_specs.sh build-asan/cli/ccmpd tests/specs/bad

@@ -37,6 +37,8 @@ target_link_libraries(ccmpd_http PUBLIC ccmpd_jobs ccmpd_reports PkgConfig::HTTP
 include(${CMAKE_CURRENT_SOURCE_DIR}/http/web.cmake)
 
 add_library(ccmpd_commands STATIC commands/commands.cpp commands/nightly_commands.cpp)
+# Both files keep their own file-local exit codes and helpers: never one unity translation unit.
+set_source_files_properties(commands/nightly_commands.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
 target_link_libraries(ccmpd_commands PUBLIC ccmpd_http CLI11::CLI11 Threads::Threads)
 
 # What the CLI and the tests link: the whole service.

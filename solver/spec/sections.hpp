@@ -27,14 +27,16 @@ inline const nlohmann::json& object_or_empty(const nlohmann::json& d, const char
 }
 
 /// The snapshot steps of spec section `snapshots` ({"steps": [...], "every": k}) for a run of
-/// `steps` steps: the listed ones, every k-th (default: steps / default_count, at least 1; 0: none)
-/// and always the last, ascending and unique.
+/// `steps` steps: the listed ones, every k-th and always the last, ascending and unique. `every`
+/// defaults to steps / default_count (at least 1) when no steps are listed, and to 0 (none) when
+/// they are: a user who lists steps asked for those.
 inline std::vector<int> snapshot_steps(const nlohmann::json& doc, int steps, int default_count) {
   const nlohmann::json& sn = object_or_empty(doc, "snapshots");
   std::set<int> out;
   if (sn.contains("steps"))
     for (const auto& v : sn["steps"]) out.insert(static_cast<int>(v.get<double>()));
-  const int every = static_cast<int>(sn.value("every", static_cast<double>(std::max(1, steps / default_count))));
+  const int default_every = sn.contains("steps") ? 0 : std::max(1, steps / default_count);
+  const int every = static_cast<int>(sn.value("every", static_cast<double>(default_every)));
   if (every > 0)
     for (int s = every; s <= steps; s += every) out.insert(s);
   out.insert(steps);

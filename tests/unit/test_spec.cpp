@@ -1,4 +1,5 @@
 // Unit tier: spec checks at the boundary (schema, then semantics), defaults, hashing.
+#include "spec/sections.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;
@@ -82,4 +83,15 @@ TEST(Spec, EqualSpecsHashEqual) {
 
 TEST(Spec, Sha256KnownAnswer) {
   EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+}
+
+// spec section `snapshots`: which load steps keep their node fields in the result file.
+TEST(SnapshotSteps, ListedStepsAloneUnlessEveryIsGiven) {
+  using ccmpd::snapshot_steps;
+  const auto doc = [](const char* text) { return nlohmann::json::parse(text); };
+  EXPECT_EQ(snapshot_steps(doc(R"({"snapshots": {"steps": [2, 5]}})"), 8, 10), (std::vector<int>{2, 5, 8}));
+  EXPECT_EQ(snapshot_steps(doc(R"({"snapshots": {"steps": [2], "every": 3}})"), 8, 10), (std::vector<int>{2, 3, 6, 8}));
+  // No list: every steps/10 (at least 1), and the last.
+  EXPECT_EQ(snapshot_steps(doc(R"({})"), 25, 10), (std::vector<int>{2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 25}));
+  EXPECT_EQ(snapshot_steps(doc(R"({"snapshots": {"every": 0}})"), 8, 10), (std::vector<int>{8}));
 }
