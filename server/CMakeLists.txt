@@ -21,7 +21,7 @@ target_link_libraries(ccmpd_store PUBLIC ccmpd_solver SQLite::SQLite3 PRIVATE ${
 add_library(ccmpd_studies STATIC studies/sweep.cpp studies/service.cpp studies/report.cpp)
 target_link_libraries(ccmpd_studies PUBLIC ccmpd_store)
 
-add_library(ccmpd_jobs STATIC jobs/launcher.cpp jobs/worker.cpp jobs/slurm_executor.cpp)
+add_library(ccmpd_jobs STATIC jobs/launcher.cpp jobs/attempt.cpp jobs/worker.cpp jobs/slurm_executor.cpp)
 target_link_libraries(ccmpd_jobs PUBLIC ccmpd_studies CLI11::CLI11 Threads::Threads)
 
 add_library(ccmpd_reports STATIC reports/compare.cpp reports/baseline.cpp)
@@ -31,7 +31,7 @@ target_link_libraries(ccmpd_reports PUBLIC ccmpd_studies)
 file(READ ${CMAKE_SOURCE_DIR}/schemas/openapi.json CCMPD_OPENAPI_TEXT)
 configure_file(${CMAKE_CURRENT_SOURCE_DIR}/http/server_generated.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/server_generated.hpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/schemas/openapi.json)
-add_library(ccmpd_http STATIC http/http.cpp http/compare_routes.cpp)
+add_library(ccmpd_http STATIC http/http.cpp http/compare_routes.cpp http/field_routes.cpp)
 target_include_directories(ccmpd_http PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_http PUBLIC ccmpd_jobs ccmpd_reports PkgConfig::HTTPLIB PRIVATE OpenSSL::Crypto)
 include(${CMAKE_CURRENT_SOURCE_DIR}/http/web.cmake)

@@ -61,6 +61,10 @@ add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/se
 add_test(NAME service_ranks_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/ranks_study.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
+# A three-point bending job through `ccmpd serve` keeps its snapshot fields: the field endpoints, the
+# stored result.h5 (h5py) and its XDMF sidecar (issue 15).
+add_test(NAME service_fields_e2e COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/fields_e2e.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(service_fields_e2e PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
 
 # Comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
 # integration script (a one-node cluster on localhost; skipped, exit 77, only where Slurm cannot start).
@@ -72,6 +76,9 @@ gtest_discover_tests(ccmpd_nightly_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT
 add_test(NAME nightly_compare_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/nightly/nightly_cli.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME slurm_executor_integration COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/run.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(nightly_compare_cli slurm_executor_integration PROPERTIES TIMEOUT 600)
+# `ccmpd compare A.json B.json` of two snapshot files needs no data directory (issue 15).
+add_test(NAME nightly_compare_files COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/nightly/compare_files.sh $<TARGET_FILE:ccmpd>)
+set_tests_properties(nightly_compare_files PROPERTIES TIMEOUT 60)
 set_tests_properties(slurm_executor_integration PROPERTIES SKIP_RETURN_CODE 77)
 
 # Dashboard: its endpoints and the embedded files (C++), then web-static/ in headless

@@ -520,16 +520,28 @@ class Commands final : public ServiceCommands {
   }
 
   int compare() {
-    auto b = backend(where_compare_, true);
-    if (!b) return print_errors(b.errors(), "compare");
     auto tol = tolerances(json());
     if (!tol) return print_errors(tol.errors(), "compare");
-    if (auto parsed = parse_tolerances(*tol); !parsed) return print_errors(parsed.errors(), "compare: tolerances " + tolerances_file_);
+    auto parsed = parse_tolerances(*tol);
+    if (!parsed) return print_errors(parsed.errors(), "compare: tolerances " + tolerances_file_);
     auto base = side_argument(baseline_ref_);
     if (!base) return print_errors(base.errors(), "compare");
     auto cand = side_argument(candidate_ref_);
     if (!cand) return print_errors(cand.errors(), "compare");
-    auto cmp = (*b)->compare({{"baseline", *base}, {"candidate", *cand}, {"tolerances", *tol}});
+    Outcome<json> cmp = json();
+    const auto is_snapshot = [](const json& side) { return side.is_object() && side.contains("studies"); };
+    if (where_compare_.server.empty() && is_snapshot(*base) && is_snapshot(*cand) && !fs::exists(where_compare_.data + "/ccmpd.sqlite")) {
+      // Two snapshot files and no data directory: nothing to look up and nowhere to record the
+      // comparison, so it is made here (a data directory, when there is one, records it as before).
+      json b = *base, c = *cand;
+      if (!b.contains("name")) b["name"] = baseline_ref_;
+      if (!c.contains("name")) c["name"] = candidate_ref_;
+      cmp = compare_snapshots(b, c, *parsed);
+    } else {
+      auto b = backend(where_compare_, true);
+      if (!b) return print_errors(b.errors(), "compare");
+      cmp = (*b)->compare({{"baseline", *base}, {"candidate", *cand}, {"tolerances", *tol}});
+    }
     if (!cmp) return print_errors(cmp.errors(), "compare");
     if (int rc = write_reports(*cmp, json_out_, html_); rc != 0) return rc;
     if (json_out_.empty()) std::cout << cmp->dump(2) << std::endl;

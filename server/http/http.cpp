@@ -16,6 +16,8 @@
 #include <sstream>
 
 #include "http/compare_routes.hpp"
+#include "http/field_routes.hpp"
+#include "jobs/attempt.hpp"
 #include "studies/report.hpp"
 #include "server_generated.hpp"
 #include "studies/service.hpp"
@@ -333,9 +335,14 @@ struct HttpService::Impl {
     v["links"] = {{"self", "/v1/jobs/" + job_ref(j.id)}, {"history", "/v1/jobs/" + job_ref(j.id) + "/history"}};
     if (j.status == JobStatus::succeeded) {
       v["links"]["result_h5"] = "/v1/jobs/" + job_ref(j.id) + "/result.h5";
+      v["links"]["fields"] = "/v1/jobs/" + job_ref(j.id) + "/fields";
       if (auto r = store.result(j.id)) {
+        // Results stored before the summary had e_r_schemes get it from their history here.
+        json summary = r->summary;
+        if (!summary.contains("e_r_schemes") && r->result.is_object() && r->result.contains("history"))
+          if (json schemes = scheme_e_r(r->result["history"]); !schemes.is_null()) summary["e_r_schemes"] = std::move(schemes);
         if (with_result) v["result"] = r->result;
-        else v["summary"] = r->summary;
+        v["summary"] = std::move(summary);
         v["run"] = {{"wall_s", r->stats.wall_s}, {"cpu_s", r->stats.cpu_s}, {"max_rss_kb", r->stats.max_rss_kb}};
       }
     }
@@ -542,6 +549,7 @@ struct HttpService::Impl {
                   {"progress", p.job.progress}};
         if (p.result) {
           v["e_r"] = p.result->summary.contains("e_r") ? p.result->summary["e_r"] : json();
+          if (p.result->summary.contains("e_r_schemes")) v["e_r_schemes"] = p.result->summary["e_r_schemes"];
           v["wall_s"] = p.result->stats.wall_s;
           v["cpu_s"] = p.result->stats.cpu_s;
           v["max_rss_kb"] = p.result->stats.max_rss_kb;
@@ -579,6 +587,9 @@ struct HttpService::Impl {
 
     server.Post(R"(/v1/studies/([^/]+)/cancel)", [this](const Request& req, Response& res) { cancel_study(req, res, req.matches[1]); });
     server.Post(R"(/v1/studies/([^/]+)/retry)", [this](const Request& req, Response& res) { retry_study(req, res, req.matches[1]); });
+
+    // Snapshot and node fields of a job's stored result.h5 (http/field_routes.hpp).
+    register_field_routes(server, store);
 
     // The dashboard: web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
     register_web_routes(server, store);

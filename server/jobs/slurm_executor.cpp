@@ -44,22 +44,6 @@ std::string sanitize(const std::string& s) {
   return out;
 }
 
-/// Moves a file into place (rename; across filesystems a copy to a temporary name, commit_file, remove).
-bool move_file(const std::string& from, const std::string& to) {
-  std::error_code ec;
-  fs::rename(from, to, ec);
-  if (!ec) return true;
-  const std::string tmp = temporary_name(to);
-  fs::copy_file(from, tmp, fs::copy_options::overwrite_existing, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    return false;
-  }
-  if (!commit_file(tmp, to)) return false;
-  fs::remove(from, ec);
-  return true;
-}
-
 }  // namespace
 
 // ---------------------------------------------------------------- parsing helpers
@@ -287,11 +271,14 @@ bool SlurmExecutor::ingest(Store& store, Chunk& chunk, Task& task) {
     store.fail(task.claim, done.value("error", std::string("the slurm task failed")), stats);
     return true;
   }
+  // The task adopted the engine's file under its stored name (run_engine_attempt); it and its
+  // XDMF sidecar move into the results directory as they are.
   const std::string from = td + "/" + done.value("h5", std::string());
-  const std::string to = config_.results_dir + "/j" + std::to_string(task.claim.job_id) + ".a" +
-                         std::to_string(task.claim.attempt) + ".h5";
-  if (!move_file(from, to)) {
-    store.fail(task.claim, "slurm: cannot move " + from + " to " + to, stats);
+  const std::string to = config_.results_dir + "/" + result_file_name(task.claim.job_id, task.claim.attempt);
+  std::error_code mkdir_ec;
+  fs::create_directories(config_.results_dir, mkdir_ec);
+  if (auto moved = move_result_file(from, to); !moved) {
+    store.fail(task.claim, "slurm: cannot move " + from + " to " + to + ": " + format_errors(moved.errors()), stats);
     return true;
   }
   ResultRecord record;
@@ -303,6 +290,7 @@ bool SlurmExecutor::ingest(Store& store, Chunk& chunk, Task& task) {
   if (!store.complete(task.claim, record)) {
     std::error_code ec;
     fs::remove(to, ec);  // cancelled or requeued meanwhile: not this job's result
+    fs::remove(xdmf_path_of(to), ec);
   }
   return true;
 }
@@ -446,46 +434,36 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
   const std::int64_t job_id = task.value("job_id", std::int64_t{0});
   const int attempt = task.value("attempt", 0);
   const double wall = manifest.value("time_limit_s", 0.0);
-  LaunchSpec launch;
+  EngineAttempt run;
+  run.job_id = job_id;
+  run.attempt = attempt;
+  run.out_dir = dir + "/out";
   const std::string exe = engine.empty() ? manifest.value("engine", self_executable()) : engine;
-  launch.argv = {exe, "run", dir + "/spec.json", "--out", dir + "/out"};
+  run.launch.argv = {exe, "run", dir + "/spec.json", "--out", run.out_dir};
   if (const int ranks = task.value("ranks", 1); ranks > 1)
     // The ranks of one engine run as a job step of this task's allocation (--ntasks of the chunk).
-    launch.argv.insert(launch.argv.begin(), {find_executable(manifest.value("srun", std::string("srun"))), "--ntasks=" + std::to_string(ranks),
-                                             "--mpi=" + manifest.value("mpi_type", std::string("pmix"))});
-  launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, manifest.value("threads_per_job", 1)))};
-  launch.limits.wall_s = wall;
+    run.launch.argv.insert(run.launch.argv.begin(), {find_executable(manifest.value("srun", std::string("srun"))), "--ntasks=" + std::to_string(ranks),
+                                                     "--mpi=" + manifest.value("mpi_type", std::string("pmix"))});
+  run.launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, manifest.value("threads_per_job", 1)))};
+  run.launch.limits.wall_s = wall;
   QuietWatcher watcher;
-  const ChildResult child = launcher.run(launch, watcher);
+  // The same attempt path as the local workers: the engine's result.h5 gets the attempt's
+  // attributes and is moved, under its stored name, into the task directory; the server moves it on.
+  Hdf5ResultWriter writer(dir);
+  const AttemptResult r = run_engine_attempt(launcher, watcher, writer, run);
+  const ChildResult& child = r.child;
   json done = {{"format", "ccmpd-slurm-done/1"}, {"job_id", job_id}, {"attempt", attempt}, {"index", index},
                {"stats", {{"wall_s", child.wall_s}, {"cpu_s", child.cpu_s}, {"max_rss_kb", child.max_rss_kb},
                           {"exit_code", child.exit_code}, {"signal", child.signal}}}};
   const char* host = std::getenv("SLURMD_NODENAME");
   if (host) done["node"] = host;
-  const bool exited_ok = child.started && child.signal == 0 && child.exit_code == 0 && !child.timed_out && !child.output_overflow;
-  json result = exited_ok ? json::parse(child.out, nullptr, false) : json();
-  if (!exited_ok || result.is_discarded() || !result.is_object()) {
-    done["ok"] = false;
-    done["error"] = exited_ok ? std::string("the engine's output is not a JSON document") : describe_failure(child, launch.limits);
+  if (r.kind == AttemptResult::Kind::stored) {
+    done["ok"] = true;
+    done["h5"] = fs::path(r.path).filename().string();
+    done["result"] = r.result;
   } else {
-    ResultFile file = result_file_from_run(result, dir + "/out", json::parse(read_text(dir + "/spec.json"), nullptr, false),
-                                           task.value("spec_sha256", std::string()));
-    file.job_id = job_id;
-    file.attempt = attempt;
-    file.stats.wall_s = child.wall_s;
-    file.stats.cpu_s = child.cpu_s;
-    file.stats.max_rss_kb = child.max_rss_kb;
-    file.stats.exit_code = child.exit_code;
-    Hdf5ResultWriter writer(dir);
-    auto written = writer.write(file);
-    if (!written) {
-      done["ok"] = false;
-      done["error"] = "cannot write the HDF5 file: " + format_errors(written.errors());
-    } else {
-      done["ok"] = true;
-      done["h5"] = fs::path(*written).filename().string();
-      done["result"] = result;
-    }
+    done["ok"] = false;
+    done["error"] = r.kind == AttemptResult::Kind::stopped ? std::string("the engine was stopped") : r.error;
   }
   std::error_code ec;
   fs::remove_all(dir + "/out", ec);

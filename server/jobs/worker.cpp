@@ -17,103 +17,7 @@
 
 namespace ccmpd::server {
 
-json summarise_result(const json& r) {
-  json s = json::object();
-  for (const char* key : {"scene", "nodes", "pd_nodes", "horizon", "m", "dx", "sum_F", "sum_abs_F", "e_r",
-                          "F_analytical", "gamma", "timings"}) {
-    if (r.contains(key)) s[key] = r[key];
-  }
-  return s;
-}
-
 namespace {
-// The per-node CSV files of --out (node, dim coordinates, kind, dim values): calls row(cells) for
-// every data row; false on a malformed row or when row() returns false.
-template <class Row>
-bool for_each_node_row(const std::string& text, int dim, Row&& row) {
-  std::istringstream in(text);
-  std::string line;
-  if (!std::getline(in, line)) return false;  // header
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    std::vector<std::string> cells;
-    std::stringstream ls(line);
-    std::string cell;
-    while (std::getline(ls, cell, ',')) cells.push_back(cell);
-    if (cells.size() != static_cast<std::size_t>(2 + 2 * dim)) return false;
-    try {
-      if (!row(cells)) return false;
-    } catch (const std::exception&) {
-      return false;
-    }
-  }
-  return true;
-}
-}  // namespace
-
-bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
-                         std::vector<int>& kind) {
-  return for_each_node_row(text, dim, [&](const std::vector<std::string>& cells) {
-    for (int k = 0; k < dim; ++k) coords.push_back(std::stod(cells[1 + k]));
-    kind.push_back(cells[1 + dim] == "PD" ? 1 : 0);
-    for (int k = 0; k < dim; ++k) forces.push_back(std::stod(cells[2 + dim + k]));
-    return true;
-  });
-}
-
-namespace {
-
-/// out_of_balance.csv (node, coordinates, kind, B per component; only the nodes with b != 0) as a
-/// dense n x dim map.
-bool parse_out_of_balance_csv(const std::string& text, int dim, std::size_t n, std::vector<double>& b) {
-  b.assign(n * static_cast<std::size_t>(dim), 0.0);
-  return for_each_node_row(text, dim, [&](const std::vector<std::string>& cells) {
-    const std::size_t node = std::stoul(cells[0]);
-    if (node >= n) return false;
-    for (int k = 0; k < dim; ++k) b[node * dim + k] = std::stod(cells[2 + dim + k]);
-    return true;
-  });
-}
-
-
-}  // namespace
-
-ResultFile result_file_from_run(const json& result, const std::string& out_dir, const json& spec, const std::string& spec_hash) {
-  ResultFile file;
-  file.spec = spec;
-  file.spec_hash = result.value("spec_sha256", spec_hash);
-  file.code_version = result.value("code_version", std::string(code_version()));
-  file.result = result;
-  file.summary = summarise_result(result);
-  file.dim = result.contains("sum_F") && result["sum_F"].is_array() ? static_cast<int>(result["sum_F"].size()) : 1;
-  file.history = result.contains("history") && result["history"].is_array() ? result["history"] : json::array();
-  const std::string csv = read_text(out_dir + "/reactions.csv");
-  if (!csv.empty() && !parse_reactions_csv(csv, file.dim, file.coordinates, file.reactions, file.kind)) {
-    file.coordinates.clear();
-    file.reactions.clear();
-    file.kind.clear();
-  }
-  // plate2d: the per-node out-of-balance map b (docs/plate2d.md), kept for the dashboard.
-  const std::string oob = read_text(out_dir + "/out_of_balance.csv");
-  if (!oob.empty() && !file.kind.empty() && !parse_out_of_balance_csv(oob, file.dim, file.kind.size(), file.out_of_balance))
-    file.out_of_balance.clear();
-  return file;
-}
-
-namespace {
-
-std::string last_lines(const std::string& text, std::size_t n) {
-  std::vector<std::string> lines;
-  std::istringstream in(text);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty() || line[0] == '[') continue;  // progress lines
-    lines.push_back(line);
-  }
-  std::string out;
-  for (std::size_t i = lines.size() > n ? lines.size() - n : 0; i < lines.size(); ++i) out += (out.empty() ? "" : "\n") + lines[i];
-  return out;
-}
 
 /// Heartbeats the lease and forwards progress while the child runs.
 class LeaseWatcher final : public ChildWatcher {
@@ -153,67 +57,7 @@ class LeaseWatcher final : public ChildWatcher {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
-RunStats stats_of(const ChildResult& r) {
-  RunStats s;
-  s.wall_s = r.wall_s;
-  s.cpu_s = r.cpu_s;
-  s.max_rss_kb = r.max_rss_kb;
-  s.exit_code = r.exit_code;
-  s.signal = r.signal;
-  return s;
-}
-
 }  // namespace
-
-namespace {
-
-std::string signal_name(int sig) {
-  const char* abbrev = ::sigabbrev_np(sig);  // glibc 2.32: "KILL"
-  return abbrev ? std::string("SIG") + abbrev : std::string(strsignal(sig));
-}
-
-/// An allocation failed in the child: the engine's "out of memory" (ErrorKind::resource) exit, or
-/// a std::bad_alloc that escaped (terminate, SIGABRT).
-bool allocation_failed(const ChildResult& r) {
-  if (r.err_tail.find("std::bad_alloc") != std::string::npos) return true;
-  return r.signal == 0 && r.exit_code == exit_code(ErrorKind::resource) && r.err_tail.find("out of memory") != std::string::npos;
-}
-
-}  // namespace
-
-bool transient_failure(const ChildResult& r) {
-  if (!r.started || r.timed_out || r.output_overflow || r.stopped) return false;
-  switch (r.signal) {
-    case SIGKILL: case SIGTERM: case SIGINT: case SIGHUP: case SIGQUIT: return !allocation_failed(r);
-    default: return false;
-  }
-}
-
-bool transient_io_error(const std::string& reason) {
-  for (int err : {ENOSPC, EIO, EDQUOT})
-    if (reason.find(std::strerror(err)) != std::string::npos) return true;
-  return false;
-}
-
-std::string describe_failure(const ChildResult& r, const Limits& limits) {
-  const std::string tail = last_lines(r.err_tail, 6);
-  if (!r.started) return "could not start the engine: " + r.start_error;
-  if (r.timed_out) return "wall-time limit of " + std::to_string(limits.wall_s) + " s exceeded; killed";
-  if (r.output_overflow) return "the engine printed more than the output limit; killed";
-  const std::string memory = allocation_failed(r) && limits.memory_bytes > 0
-                                 ? "; an allocation failed under the memory limit (RLIMIT_AS) of " +
-                                       std::to_string(limits.memory_bytes >> 20) + " MiB"
-                                 : "";
-  if (r.signal != 0) {
-    std::string what = "killed by signal " + std::to_string(r.signal) + " (" + signal_name(r.signal) + ")";
-    if (r.signal == SIGXCPU) what += ": CPU-time limit exceeded";
-    return what + memory + (tail.empty() ? "" : ": " + tail);
-  }
-  // The engine's exit status says what kind of error ended it (exit_code(ErrorKind)).
-  if (r.exit_code == exit_code(ErrorKind::invalid_spec)) return "invalid spec: " + tail;
-  if (r.exit_code == exit_code(ErrorKind::resource)) return "refused (resources)" + memory + ": " + tail;
-  return "run failed (exit " + std::to_string(r.exit_code) + ")" + memory + ": " + tail;
-}
 
 ExecOutcome JobExecutor::fail_or_retry(const Claim& claim, const std::string& error, const RunStats& stats, bool transient) {
   if (!transient) {
@@ -269,54 +113,40 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
     fs::remove_all(dir, ec);
     return fail_or_retry(claim, refused, {}, false);
   }
-  LaunchSpec launch;
-  launch.argv = engine_command(config_.engine, spec_path, dir + "/out", ranks, config_.mpi);
-  launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
-  launch.limits = config_.limits;
+  EngineAttempt attempt;
+  attempt.job_id = claim.job_id;
+  attempt.attempt = claim.attempt;
+  attempt.out_dir = dir + "/out";
+  attempt.launch.argv = engine_command(config_.engine, spec_path, attempt.out_dir, ranks, config_.mpi);
+  attempt.launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
+  attempt.launch.limits = config_.limits;
   LeaseWatcher watcher(store_, claim, config_, stopping);
-  const ChildResult child = launcher_.run(launch, watcher);
-  const RunStats stats = stats_of(child);
+  const AttemptResult run = run_engine_attempt(launcher_, watcher, writer_, attempt);
   auto cleanup = [&]() { fs::remove_all(dir, ec); };
+  using Kind = AttemptResult::Kind;
 
-  if (stopping.load() && child.stopped) {
+  if (stopping.load() && run.kind == Kind::stopped) {
     store_.release(claim, "worker shutting down");
     cleanup();
     return ExecOutcome::released;
   }
-  if (watcher.lost() || child.stopped) {
+  if (watcher.lost() || run.kind == Kind::stopped) {
+    if (run.kind == Kind::stored) writer_.discard(run.path);  // not this job's result any more
     cleanup();
     return ExecOutcome::lost;
   }
-  const bool exited_ok = child.started && child.signal == 0 && child.exit_code == 0 && !child.timed_out &&
-                         !child.output_overflow;
-  if (!exited_ok) {
+  if (run.kind != Kind::stored) {
     cleanup();
-    return fail_or_retry(claim, describe_failure(child, config_.limits), stats, transient_failure(child));
-  }
-  json result = json::parse(child.out, nullptr, false);
-  if (result.is_discarded() || !result.is_object()) {
-    store_.fail(claim, "the engine's output is not a JSON document", stats);
-    cleanup();
-    return ExecOutcome::failed;
-  }
-  ResultFile file = result_file_from_run(result, dir + "/out", claim.spec, claim.spec_hash);
-  file.job_id = claim.job_id;
-  file.attempt = claim.attempt;
-  file.stats = stats;
-  auto written = writer_.write(file);
-  if (!written) {
-    const std::string why = "cannot store the result: " + format_errors(written.errors());
-    cleanup();
-    return fail_or_retry(claim, why, stats, transient_io_error(why));
+    return fail_or_retry(claim, run.error, run.stats, run.transient);
   }
   ResultRecord record;
-  record.summary = file.summary;
-  record.result = result;
-  record.h5_path = *written;
-  record.stats = stats;
-  record.history = file.history;
+  record.summary = summarise_result(run.result);
+  record.result = run.result;
+  record.h5_path = run.path;
+  record.stats = run.stats;
+  record.history = run.result.contains("history") && run.result["history"].is_array() ? run.result["history"] : json::array();
   const bool stored = store_.complete(claim, record);
-  if (!stored) writer_.discard(*written);  // lease lost meanwhile: the file is not this job's result
+  if (!stored) writer_.discard(run.path);  // lease lost meanwhile: the file is not this job's result
   cleanup();
   return stored ? ExecOutcome::succeeded : ExecOutcome::lost;
 }

@@ -1,7 +1,7 @@
 #pragma once
-// Workers: claim a job from the store, run it in a child process (`ccmpd run SPEC --out DIR`),
-// heartbeat the lease while it runs (progress comes from the child's "[ 30%] stage" lines), then
-// write the HDF5 file and mark the job succeeded in one transaction. A lost lease (cancel, or the
+// Workers: claim a job from the store, run it in a child process (`ccmpd run SPEC --out DIR`,
+// run_engine_attempt), heartbeat the lease while it runs (progress comes from the child's
+// "[ 30%] stage" lines), then adopt the engine's result.h5 and mark the job succeeded. A lost lease (cancel, or the
 // lease expired and the job went to another worker) kills the child and stores nothing.
 #include <atomic>
 #include <condition_variable>
@@ -11,9 +11,10 @@
 #include <thread>
 #include <vector>
 
+#include "jobs/attempt.hpp"
+#include "jobs/launcher.hpp"
 #include "store/clock.hpp"
 #include "store/h5_result.hpp"
-#include "jobs/launcher.hpp"
 #include "store/store.hpp"
 
 namespace ccmpd::server {
@@ -46,35 +47,6 @@ struct WorkerConfig {
   double retry_backoff_s = 2.0; // a retried job waits this long before its 2nd attempt, twice that before its 3rd, ...
   MpiLaunch mpi;               // jobs with resources.ranks > 1
 };
-
-/// True for a failure another attempt may not repeat: the child was killed by a signal that came
-/// from outside (SIGKILL, SIGTERM, SIGINT, SIGHUP, SIGQUIT: an operator, the OOM killer), not by its
-/// own fault (SIGSEGV, SIGABRT: the engine is deterministic) nor by one of our limits.
-bool transient_failure(const ChildResult& r);
-
-/// True when an I/O error's text names ENOSPC, EIO or EDQUOT (the disk, not the job).
-bool transient_io_error(const std::string& reason);
-
-/// The summary kept in the store and shown in study listings: e_r, sum_F, sum_abs_F, F_analytical,
-/// nodes, pd_nodes, horizon, m, dx, gamma, timings.
-json summarise_result(const json& result);
-
-/// reactions.csv (node, coordinates, kind, F components) back into per-node arrays.
-bool parse_reactions_csv(const std::string& text, int dim, std::vector<double>& coords, std::vector<double>& forces,
-                         std::vector<int>& kind);
-
-/// The stored form of one engine run: `result` (the engine's JSON) plus the per-node files of its
-/// --out directory (reactions.csv, out_of_balance.csv). Job id, attempt and stats are the caller's.
-/// Shared by the local workers and the Slurm executor.
-ResultFile result_file_from_run(const json& result, const std::string& out_dir, const json& spec, const std::string& spec_hash);
-
-/// Why a child run failed, as stored in the job's error: could not start, a limit, a signal, or its
-/// exit status read with exit_code(ErrorKind) ("invalid spec: ...", "refused (resources): ...",
-/// "run failed (exit 1): ..."), followed by its last stderr lines (progress lines left out). A signal
-/// reads "killed by signal 9 (SIGKILL)"; the RLIMIT_AS limit is named only when an allocation
-/// failed (the engine's "out of memory" exit, or an uncaught std::bad_alloc).
-/// Shared by the local workers and the Slurm tasks.
-std::string describe_failure(const ChildResult& r, const Limits& limits);
 
 /// retried: a transient failure (transient_failure, transient_io_error) with attempts left; the job
 /// is queued again behind a backoff.

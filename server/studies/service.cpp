@@ -84,8 +84,11 @@ int DataDir::remove_orphan_results(const std::vector<std::string>& stored) const
   for (const auto& p : stored) keep.insert(fs::weakly_canonical(p, ec).string());
   int n = 0;
   for (const auto& entry : fs::directory_iterator(results_dir(), ec)) {
-    if (entry.path().extension() != ".h5") continue;
-    if (keep.count(fs::weakly_canonical(entry.path(), ec).string()) == 0) n += fs::remove(entry.path(), ec) ? 1 : 0;
+    // A result file, or the XDMF sidecar of one (j1.a1.xdmf beside j1.a1.h5).
+    fs::path h5 = entry.path();
+    if (h5.extension() == ".xdmf") h5.replace_extension(".h5");
+    else if (h5.extension() != ".h5") continue;
+    if (keep.count(fs::weakly_canonical(h5, ec).string()) == 0) n += fs::remove(entry.path(), ec) ? 1 : 0;
   }
   return n;
 }

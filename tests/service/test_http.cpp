@@ -7,9 +7,12 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
+#include <filesystem>
 #include <thread>
 
 #include "store/clock.hpp"
@@ -21,6 +24,7 @@
 #include "store/store.hpp"
 #include "studies/sweep.hpp"
 #include "test_support.hpp"
+#include "result_fixture.hpp"
 #include "service_fixture.hpp"
 #include "jobs/worker.hpp"
 
@@ -574,4 +578,160 @@ TEST(ParseJsonText, LimitsTheNestingDepth) {
   auto syntax = ccmpd::parse_json_text("{\"a\": [1, }");
   ASSERT_FALSE(syntax.ok());
   EXPECT_EQ(syntax.errors().front().reason.rfind("not valid JSON", 0), 0u);
+}
+
+// The field endpoints over a stored crack-run file (tests/service/result_fixture.hpp): the index,
+// one field at a step, decimation that pairs coordinates with a step field, the binary form, the
+// cells, and each error naming what it refuses.
+namespace {
+
+struct StoredCrackRun {
+  std::string job;     // "j1"
+  std::string queued;  // a second job that never ran
+};
+
+StoredCrackRun store_crack_run(TestServer& s) {
+  auto& store = s.store();
+  const auto id = store.submit_job(NewJob{"h1", {{"scene", "three_point_bending"}}, "three_point_bending"}, false).id;
+  const auto queued = store.submit_job(NewJob{"h2", {{"scene", "three_point_bending"}, {"m", 4}}, "three_point_bending"}, false).id;
+  auto claim = store.claim("test", 30);
+  EXPECT_TRUE(claim && claim->job_id == id);
+  std::filesystem::create_directories(s.dir() / "run");
+  ccmpd::test::write_crack_result_file(s.dir() / "run/result.h5");
+  Hdf5ResultWriter writer(s.dir() / "data/results");
+  auto path = writer.adopt(AdoptRequest{s.dir() / "run/result.h5", id, claim->attempt, {}});
+  EXPECT_TRUE(path.ok());
+  ResultRecord record;
+  record.result = {{"scene", "three_point_bending"}, {"e_r", {1.0, 0.5}},
+                   {"history", {{{"step", 0}, {"e_r", {{"scheme1", 0.01}, {"scheme2", 0.003}}}},
+                                {{"step", 1}, {"e_r", {{"scheme1", 0.02}, {"scheme2", 0.002}}}},
+                                {{"step", 2}, {"e_r", {{"scheme1", 0.03}, {"scheme2", 0.001}}}}}}};
+  record.summary = {{"e_r", {1.0, 0.5}}};  // as stored before the summary had e_r_schemes
+  record.h5_path = *path;
+  EXPECT_TRUE(store.complete(*claim, record));
+  return {job_ref(id), job_ref(queued)};
+}
+
+}  // namespace
+
+TEST(Http, FieldIndexAndOneFieldOfAStoredRun) {
+  TestServer s(opts(false, 0));
+  const auto run = store_crack_run(s);
+  auto c = s.client();
+  const std::string base = "/v1/jobs/" + run.job + "/fields";
+  auto index = c.Get(base.c_str());
+  ASSERT_TRUE(index);
+  ASSERT_EQ(index->status, 200) << index->body;
+  const json i = body_of(index);
+  EXPECT_EQ(i["format"], "ccmpd-result/2");
+  EXPECT_EQ(i["dim"], 2);
+  EXPECT_EQ(i["nodes"], 6);
+  EXPECT_EQ(i["cells"], 2);
+  ASSERT_EQ(i["steps"].size(), 2u);
+  EXPECT_EQ(i["steps"][1]["step"], 2);
+  EXPECT_EQ(i["steps"][1]["load"], 1.0);
+  for (const char* f : {"displacement", "damage", "node_type", "node_type_scheme2", "D2"})
+    EXPECT_NE(std::find(i["steps"][1]["fields"].begin(), i["steps"][1]["fields"].end(), f), i["steps"][1]["fields"].end()) << f;
+  EXPECT_NE(std::find(i["node_fields"].begin(), i["node_fields"].end(), "coordinates"), i["node_fields"].end());
+  EXPECT_NE(std::find(i["history_fields"].begin(), i["history_fields"].end(), "e_r.scheme1"), i["history_fields"].end());
+
+  auto damage = c.Get((base + "/damage?step=2").c_str());
+  ASSERT_EQ(damage->status, 200) << damage->body;
+  const json d = body_of(damage);
+  EXPECT_EQ(d["job"], run.job);
+  EXPECT_EQ(d["name"], "damage");
+  EXPECT_EQ(d["step"], 2);
+  EXPECT_EQ(d["shape"], json::array({6, 1}));
+  EXPECT_EQ(d["data"], json::array({0, 0.1, 0.2, 0.3, 0.4, 0.5}));
+  EXPECT_FALSE(d.contains("nodes"));
+  EXPECT_EQ(damage->get_header_value("X-Field-Shape"), "6,1");
+
+  // At most 4 of 6 rows: rows floor(k * 6 / 4) = 0, 1, 3, 4, for coordinates and damage alike.
+  auto coords = c.Get((base + "/coordinates?max_points=4").c_str());
+  ASSERT_EQ(coords->status, 200) << coords->body;
+  const json xy = body_of(coords);
+  EXPECT_EQ(xy["shape"], json::array({4, 2}));
+  EXPECT_EQ(xy["total_rows"], 6);
+  EXPECT_EQ(xy["nodes"], json::array({0, 1, 3, 4}));
+  EXPECT_EQ(xy["data"], json::array({0, 0, 1, 0, 0, 1, 1, 1}));
+  EXPECT_EQ(coords->get_header_value("X-Field-Nodes"), "4");
+  auto dd = c.Get((base + "/damage?step=2&max_points=4").c_str());
+  EXPECT_EQ(body_of(dd)["nodes"], xy["nodes"]);
+  EXPECT_EQ(body_of(dd)["data"], json::array({0, 0.1, 0.3, 0.4}));
+
+  // Binary: rows * cols little-endian float64, row-major.
+  auto bin = c.Get((base + "/displacement?step=2&format=binary").c_str());
+  ASSERT_EQ(bin->status, 200) << bin->body;
+  EXPECT_EQ(bin->get_header_value("Content-Type"), "application/octet-stream");
+  EXPECT_EQ(bin->get_header_value("X-Field-Shape"), "6,3");
+  ASSERT_EQ(bin->body.size(), 6u * 3u * 8u);
+  std::vector<double> u(18);
+  std::memcpy(u.data(), bin->body.data(), bin->body.size());
+  EXPECT_EQ(u[3 * 5 + 0], 7.0);   // node 5 at step 2: (2 + 5, -5, 0)
+  EXPECT_EQ(u[3 * 5 + 1], -5.0);
+  EXPECT_EQ(u[3 * 5 + 2], 0.0);
+
+  auto cells = c.Get((base + "/cells").c_str());
+  ASSERT_EQ(cells->status, 200) << cells->body;
+  EXPECT_EQ(body_of(cells)["shape"], json::array({2, 4}));
+  EXPECT_EQ(body_of(cells)["data"], json::array({0, 1, 4, 3, 1, 2, 5, 4}));
+  auto history = c.Get((base + "/history/e_r.scheme1").c_str());
+  ASSERT_EQ(history->status, 200) << history->body;
+  EXPECT_EQ(body_of(history)["data"], json::array({0.01, 0.02, 0.03}));
+
+  // The job: its links name the fields; its summary keeps the per-component e_r and adds the e_r
+  // of (89)/(91) per typing, from the history (a summary stored without it gets it when shown).
+  const json job = body_of(c.Get(("/v1/jobs/" + run.job).c_str()));
+  EXPECT_EQ(job["links"]["fields"], base);
+  EXPECT_EQ(job["summary"]["e_r"], json::array({1.0, 0.5}));
+  EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme1"]["last"], 0.03);
+  EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme1"]["max_step"], 2);
+  EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["last"], 0.001);
+  EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["max"], 0.003);
+  EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["max_step"], 0);
+}
+
+TEST(Http, FieldErrorsNameWhatTheyRefuse) {
+  TestServer s(opts(false, 0));
+  const auto run = store_crack_run(s);
+  auto c = s.client();
+  const std::string base = "/v1/jobs/" + run.job + "/fields";
+  const auto check = [&](const std::string& url, int status, const std::string& needle, const std::string& pointer = "") {
+    auto r = c.Get(url.c_str());
+    ASSERT_TRUE(r) << url;
+    EXPECT_EQ(r->status, status) << url << " -> " << r->body;
+    EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json") << url;
+    const json p = body_of(r);
+    EXPECT_NE(p.value("detail", "").find(needle), std::string::npos) << url << " -> " << p.dump();
+    if (!pointer.empty()) EXPECT_EQ(p.value("pointer", ""), pointer) << url;
+  };
+  check("/v1/jobs/j999/fields", 404, "no job j999");
+  check("/v1/jobs/j999/fields/damage?step=0", 404, "no job j999");
+  check("/v1/jobs/" + run.queued + "/fields", 409, "queued");
+  check("/v1/jobs/" + run.queued + "/fields/damage?step=0", 409, "queued");
+  check(base + "/nosuch", 404, "no field nosuch");
+  check(base + "/damage?step=5", 404, "no step 5");
+  check(base + "/history/nosuch", 404, "no history field nosuch");
+  check(base + "/damage", 422, "step is required", "/step");
+  check(base + "/damage?step=x", 422, "step", "/step");
+  check(base + "/damage?step=-1", 422, "step", "/step");
+  check(base + "/coordinates?step=2", 422, "snapshot fields only", "/step");
+  check(base + "/damage?step=2&max_points=0", 422, "max_points", "/max_points");
+  check(base + "/damage?step=2&max_points=1e3", 422, "max_points", "/max_points");
+  check(base + "/cells?max_points=10", 422, "not decimated", "/max_points");
+  check(base + "/damage?step=2&format=csv", 422, "json or binary", "/format");
+}
+
+TEST(Http, TheNodesEndpointReadsTheNewFile) {
+  TestServer s(opts(false, 0));
+  const auto run = store_crack_run(s);
+  auto c = s.client();
+  auto r = c.Get(("/v1/jobs/" + run.job + "/nodes").c_str());
+  ASSERT_EQ(r->status, 200) << r->body;
+  const json n = body_of(r);
+  EXPECT_EQ(n["dim"], 2);
+  ASSERT_EQ(n["coordinates"].size(), 12u);
+  EXPECT_EQ(n["coordinates"][2 * 4], 1.0);  // node 4 = (1, 1)
+  EXPECT_EQ(n["coordinates"][2 * 4 + 1], 1.0);
+  EXPECT_EQ(n["reactions"][1], 1e-3);
 }

@@ -9,6 +9,7 @@
 
 #include "store/clock.hpp"
 #include "store/h5_result.hpp"
+#include "service/result_fixture.hpp"
 #include "service/test_support.hpp"
 #include "jobs/slurm_executor.hpp"
 #include "store/store.hpp"
@@ -60,6 +61,10 @@ class FakeEngine final : public Launcher {
     r.wall_s = 0.5;
     r.cpu_s = 0.4;
     r.max_rss_kb = 1234;
+    if (r.exit_code == 0) {  // the engine's result.h5 and result.xdmf in its --out directory
+      fs::create_directories(spec.argv[4]);
+      ccmpd::test::write_crack_result_file(spec.argv[4] + "/result.h5");
+    }
     return r;
   }
 };
@@ -162,6 +167,13 @@ TEST_F(SlurmTest, DoneMarkersAreIngestedCancelsScancelAndVanishedTasksFail) {
   EXPECT_EQ(store->history(jobs[0]).size(), 1u);
   auto h5 = read_result_file(r0->h5_path);
   ASSERT_TRUE(h5) << ccmpd::format_errors(h5.errors());
+  // The engine's file as it was written, with the attempt's attributes; its sidecar beside it.
+  EXPECT_EQ((*h5)["format"], "ccmpd-result/2");
+  EXPECT_EQ((*h5)["job_id"], jobs[0]);
+  EXPECT_EQ((*h5)["attempt"], 1);
+  EXPECT_EQ((*h5)["summary"]["max_rss_kb"], 1234);
+  EXPECT_EQ((*h5)["steps"], json::array({0, 2}));
+  EXPECT_TRUE(fs::exists(xdmf_path_of(r0->h5_path)));
   EXPECT_EQ(slurm.cancelled, (std::vector<std::pair<std::string, int>>{{"100", 1}}));
   EXPECT_EQ(store->job(jobs[1])->status, JobStatus::cancelled);
   EXPECT_EQ(store->job(jobs[3])->status, JobStatus::running);  // within the grace period

@@ -4,11 +4,14 @@
 
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 
 #include "store/clock.hpp"
 #include "studies/report.hpp"
 #include "service/test_support.hpp"
 #include "store/store.hpp"
+#include "studies/service.hpp"
 
 using namespace ccmpd::server;
 using ccmpd::test::TempDir;
@@ -350,3 +353,22 @@ TEST_F(StoreTest, RetryFailedPointsGivesOnlyThoseANewJob) {
 }
 
 TEST_F(StoreTest, WriteProbeCommits) { EXPECT_EQ(store->write_probe(), ""); }
+
+// A restart removes result files no stored result names, and the XDMF sidecars beside them; the
+// sidecar of a stored file and other files stay.
+TEST(DataDirectory, OrphanResultsGoWithTheirSidecars) {
+  TempDir dir;
+  auto data = DataDir::open(dir / "data");
+  ASSERT_TRUE(data.ok());
+  const std::string r = (*data)->results_dir();
+  std::filesystem::create_directories(r);
+  for (const char* f : {"j1.a1.h5", "j1.a1.xdmf", "j2.a1.h5", "j2.a1.xdmf", "j3.a1.xdmf", "notes.txt"}) std::ofstream(r + "/" + f) << "x";
+  EXPECT_EQ((*data)->remove_orphan_results({r + "/j1.a1.h5"}), 3);
+  namespace fs = std::filesystem;
+  EXPECT_TRUE(fs::exists(r + "/j1.a1.h5"));
+  EXPECT_TRUE(fs::exists(r + "/j1.a1.xdmf"));
+  EXPECT_FALSE(fs::exists(r + "/j2.a1.h5"));
+  EXPECT_FALSE(fs::exists(r + "/j2.a1.xdmf"));
+  EXPECT_FALSE(fs::exists(r + "/j3.a1.xdmf"));
+  EXPECT_TRUE(fs::exists(r + "/notes.txt"));
+}

@@ -30,19 +30,19 @@ class FakeLauncher final : public Launcher {
 
 class FakeWriter final : public ResultWriter {
  public:
-  std::vector<ResultFile> files;
+  std::vector<AdoptRequest> adopted;
   std::vector<std::string> discarded;
   std::function<void()> on_write;
-  std::vector<std::string> failures;  // the next writes fail with these reasons, in turn
-  ccmpd::Outcome<std::string> write(const ResultFile& f) override {
+  std::vector<std::string> failures;  // the next adoptions fail with these reasons, in turn
+  ccmpd::Outcome<std::string> adopt(const AdoptRequest& r) override {
     if (!failures.empty()) {
       const std::string why = failures.front();
       failures.erase(failures.begin());
       return ccmpd::Error{"", why, ccmpd::ErrorKind::io};
     }
-    files.push_back(f);
+    adopted.push_back(r);
     if (on_write) on_write();
-    return std::string("/results/j" + std::to_string(f.job_id) + ".h5");
+    return std::string("/results/j" + std::to_string(r.job_id) + ".h5");
   }
   void discard(const std::string& path) override { discarded.push_back(path); }
 };
@@ -91,25 +91,35 @@ ChildResult exited(int code, std::string out, std::string err = "") {
 
 }  // namespace
 
-TEST(WorkerParsing, ReactionsCsv) {
-  std::vector<double> x, f;
-  std::vector<int> kind;
-  ASSERT_TRUE(parse_reactions_csv("node,x,kind,F\n0,0,FEM,1.5\n1,1,PD,-2.5e-3\n", 1, x, f, kind));
-  EXPECT_EQ(x, (std::vector<double>{0, 1}));
-  EXPECT_EQ(f, (std::vector<double>{1.5, -2.5e-3}));
-  EXPECT_EQ(kind, (std::vector<int>{0, 1}));
-  x.clear(); f.clear(); kind.clear();
-  ASSERT_TRUE(parse_reactions_csv("node,x,y,kind,F_x,F_y\n0,0,0.5,PD,1,2\n", 2, x, f, kind));
-  EXPECT_EQ(x, (std::vector<double>{0, 0.5}));
-  EXPECT_EQ(f, (std::vector<double>{1, 2}));
-  EXPECT_FALSE(parse_reactions_csv("node,x,kind,F\n0,0,FEM\n", 1, x, f, kind));
-}
-
 TEST(WorkerParsing, SummaryKeepsTheReportKeys) {
   const json s = summarise_result(json::parse(kResult));
   EXPECT_EQ(s["e_r"][0], 5.0e-4);
   EXPECT_EQ(s["F_analytical"][0], -2.6e-7);
   EXPECT_FALSE(s.contains("history"));
+  EXPECT_FALSE(s.contains("e_r_schemes"));  // bar1d: its history's e_r is no per-typing number
+}
+
+TEST(WorkerParsing, CrackRunsSummariseTheSchemeErOfTheHistory) {
+  // three_point_bending / brokenshire: e_r per typing per step (89)/(91); the per-component e_r of
+  // the final reactions has a degenerate x component (one pinned x dof: e_r_x = 1).
+  const json r = json::parse(R"({"scene": "three_point_bending", "e_r": [1.0, 2.5e-3],
+    "history": [{"step": 0, "e_r": {"scheme1": 0.0, "scheme2": 0.0}},
+                {"step": 1, "e_r": {"scheme1": 4.0e-2, "scheme2": 1.0e-3}},
+                {"step": 2, "e_r": {"scheme1": 3.0e-2, "scheme2": 2.0e-3}},
+                {"step": 3, "e_r": {"scheme1": 1.5e-2, "scheme2": null}}]})");
+  const json s = summarise_result(r);
+  EXPECT_EQ(s["e_r"], json::parse("[1.0, 2.5e-3]"));  // the old key keeps its meaning
+  ASSERT_TRUE(s.contains("e_r_schemes")) << s.dump();
+  const json& e = s["e_r_schemes"];
+  EXPECT_EQ(e["scheme1"]["last"], 1.5e-2);
+  EXPECT_EQ(e["scheme1"]["last_step"], 3);
+  EXPECT_EQ(e["scheme1"]["max"], 4.0e-2);
+  EXPECT_EQ(e["scheme1"]["max_step"], 1);
+  EXPECT_EQ(e["scheme2"]["last"], 2.0e-3);  // step 3 has no number for scheme 2
+  EXPECT_EQ(e["scheme2"]["last_step"], 2);
+  EXPECT_EQ(e["scheme2"]["max"], 2.0e-3);
+  EXPECT_EQ(e["scheme2"]["max_step"], 2);
+  EXPECT_TRUE(scheme_e_r(json::array()).is_null());
 }
 
 TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
@@ -117,8 +127,7 @@ TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
     // The engine is asked to run the spec into an output directory.
     EXPECT_EQ(spec.argv[1], "run");
     EXPECT_TRUE(std::filesystem::exists(spec.argv[2]));
-    std::filesystem::create_directories(spec.argv[4]);
-    std::ofstream(spec.argv[4] + "/reactions.csv") << "node,x,kind,F\n0,0,FEM,1e-4\n1,1,PD,-1e-4\n";
+    EXPECT_EQ(spec.argv[3], "--out");
     w.on_stderr_line("[ 30%] reactions");
     EXPECT_TRUE(w.keep_going());
     return exited(0, kResult);
@@ -131,10 +140,14 @@ TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
   EXPECT_EQ(result->summary["e_r"][0], 5.0e-4);
   EXPECT_EQ(result->h5_path, "/results/j1.h5");
   EXPECT_EQ(result->stats.max_rss_kb, 5000);
-  ASSERT_EQ(writer.files.size(), 1u);
-  EXPECT_EQ(writer.files[0].reactions, (std::vector<double>{1e-4, -1e-4}));
-  EXPECT_EQ(writer.files[0].kind, (std::vector<int>{0, 1}));
-  EXPECT_EQ(writer.files[0].spec_hash, "abc");
+  // The engine's own file is adopted as it is: DIR/out/result.h5 with the attempt's figures.
+  ASSERT_EQ(writer.adopted.size(), 1u);
+  EXPECT_EQ(writer.adopted[0].source, (dir / "work/j1.a1/out/result.h5"));
+  EXPECT_EQ(writer.adopted[0].job_id, 1);
+  EXPECT_EQ(writer.adopted[0].attempt, 1);
+  EXPECT_DOUBLE_EQ(writer.adopted[0].stats.wall_s, 0.4);
+  EXPECT_DOUBLE_EQ(writer.adopted[0].stats.cpu_s, 0.3);
+  EXPECT_EQ(writer.adopted[0].stats.max_rss_kb, 5000);
   EXPECT_EQ(store->history(job_id)[0]["e_r"]["a"], 0.1);
   ASSERT_EQ(launcher.launched.size(), 1u);
   EXPECT_EQ(launcher.launched[0].argv[0], "/path/to/ccmpd");
@@ -163,7 +176,7 @@ TEST_F(WorkerTest, InvalidSpecExitFailsWithTheMessage) {
   EXPECT_EQ(job->status, JobStatus::failed);
   EXPECT_NE(job->error.find("invalid spec"), std::string::npos);
   EXPECT_NE(job->error.find("/grid/dx"), std::string::npos);
-  EXPECT_TRUE(writer.files.empty());
+  EXPECT_TRUE(writer.adopted.empty());
   EXPECT_EQ(store->result_count(), 0);
 }
 
@@ -241,7 +254,7 @@ TEST_F(WorkerTest, CancelWhileRunningKillsAndStoresNothing) {
   };
   EXPECT_EQ(run_one(), ExecOutcome::lost);
   EXPECT_EQ(store->job(job_id)->status, JobStatus::cancelled);
-  EXPECT_TRUE(writer.files.empty());
+  EXPECT_TRUE(writer.adopted.empty());
   EXPECT_EQ(store->result_count(), 0);
 }
 
