@@ -73,7 +73,9 @@ void DataDir::clean_scratch() const {
   for (const auto& entry : fs::directory_iterator(work_dir(), ec)) fs::remove_all(entry.path(), ec);
   for (const auto& entry : fs::directory_iterator(results_dir(), ec)) {
     const auto name = entry.path().filename().string();
-    if (name.size() > 4 && name.compare(name.size() - 4, 4, ".tmp") == 0) fs::remove(entry.path(), ec);
+    // "X.tmp" (older writers) and temporary_name's "X.tmp.PID.N" (the sidecar, a copied result file).
+    if ((name.size() > 4 && name.compare(name.size() - 4, 4, ".tmp") == 0) || name.find(".tmp.") != std::string::npos)
+      fs::remove(entry.path(), ec);
   }
 }
 

@@ -20,7 +20,7 @@ class DataDir {
   std::string db_path() const { return path_ + "/ccmpd.sqlite"; }
   std::string results_dir() const { return path_ + "/results"; }
   std::string work_dir() const { return path_ + "/work"; }
-  /// Removes scratch left by a killed process (work dirs, *.h5.tmp). Safe: the lock is held.
+  /// Removes scratch left by a killed process (work dirs, *.tmp and *.tmp.PID.N in results). Safe: the lock is held.
   void clean_scratch() const;
   /// Removes result files no stored result names (an attempt killed between rename and commit).
   int remove_orphan_results(const std::vector<std::string>& stored) const;

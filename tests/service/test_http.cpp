@@ -19,6 +19,7 @@
 #include "store/h5_result.hpp"
 #include "http/http.hpp"
 #include "jobs/launcher.hpp"
+#include "studies/report.hpp"
 #include "studies/service.hpp"
 #include "spec/spec.hpp"
 #include "store/store.hpp"

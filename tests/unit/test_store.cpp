@@ -371,4 +371,11 @@ TEST(DataDirectory, OrphanResultsGoWithTheirSidecars) {
   EXPECT_FALSE(fs::exists(r + "/j2.a1.xdmf"));
   EXPECT_FALSE(fs::exists(r + "/j3.a1.xdmf"));
   EXPECT_TRUE(fs::exists(r + "/notes.txt"));
+  // Temporary files of a write a crash interrupted go at start-up too.
+  for (const char* f : {"j4.a1.h5.tmp", "j4.a1.xdmf.tmp.123.0", "j5.a1.h5.tmp.77.3"}) std::ofstream(r + "/" + f) << "x";
+  (*data)->clean_scratch();
+  EXPECT_FALSE(fs::exists(r + "/j4.a1.h5.tmp"));
+  EXPECT_FALSE(fs::exists(r + "/j4.a1.xdmf.tmp.123.0"));
+  EXPECT_FALSE(fs::exists(r + "/j5.a1.h5.tmp.77.3"));
+  EXPECT_TRUE(fs::exists(r + "/j1.a1.h5"));
 }
