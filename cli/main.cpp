@@ -1,4 +1,4 @@
-// ccmpd command line: run / validate a spec (and the service commands registered by server/).
+// ccmpd command line: run / validate a spec, export a result file (and the service commands registered by server/).
 #include <CLI/CLI.hpp>
 
 #include <chrono>
@@ -12,6 +12,7 @@
 #include "commands/commands.hpp"
 #include "commands/nightly_commands.hpp"
 #include "fracture/system_solver.hpp"
+#include "io/result_file.hpp"
 #include "output.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
@@ -98,7 +99,7 @@ struct PetscFinalizer {
   }
 };
 
-int cmd_run(const std::string& path, const std::string& out_dir, bool quiet) {
+int cmd_run(const std::string& path, const std::string& out_dir, bool csv, bool quiet) {
   const int ranks = launched_ranks();
   const bool rank0 = launched_rank() == 0;
   auto spec = load_spec(path);
@@ -125,10 +126,26 @@ int cmd_run(const std::string& path, const std::string& out_dir, bool quiet) {
   for (const auto& w : result->warnings) std::fprintf(stderr, "ccmpd: warning: %s\n", w.c_str());
   if (!out_dir.empty()) {
     cli::RealDisk disk;
-    auto written = cli::write_outputs(disk, out_dir, *result, *spec);
+    auto written = cli::write_outputs(disk, out_dir, *result, *spec, cli::OutputOptions{csv});
     if (!written) return report_errors(written.errors(), "cannot write results");
   }
   std::cout << to_json(*result, *spec).dump(2) << std::endl;
+  return exit_ok;
+}
+
+/// `ccmpd export FILE --csv DIR`: the CSV exports of a stored result file (io::export_csv). Bad
+/// input (no file, not HDF5, not a result file, no node arrays) exits 2; a failed write 1.
+int cmd_export(const std::string& h5, const std::string& csv_dir) {
+  auto index = io::read_field_index(h5);
+  if (index && index->format.rfind("ccmpd-result/", 0) != 0)
+    index = Error{"", h5 + " is not a ccmpd result file (no format attribute 'ccmpd-result/N')", ErrorKind::invalid_spec};
+  if (!index) {
+    for (const auto& e : index.errors()) std::fprintf(stderr, "ccmpd: export: %s\n", e.reason.c_str());
+    return exit_code(ErrorKind::invalid_spec);
+  }
+  auto written = io::export_csv(h5, csv_dir);
+  if (!written) return report_errors(written.errors(), "export");
+  for (const auto& f : *written) std::fprintf(stderr, "ccmpd: wrote %s\n", f.c_str());
   return exit_ok;
 }
 
@@ -145,12 +162,19 @@ int main(int argc, char** argv) {
   bool quiet = false;
   auto* run_cmd = app.add_subcommand("run", "Run one spec; prints the result JSON on stdout, progress on stderr (mpirun -n N ccmpd run SPEC distributes a solver.type \"petsc\" run over N ranks; rank 0 prints and writes)");
   run_cmd->add_option("spec", spec_path, "spec file (JSON)")->required();
-  run_cmd->add_option("--out", out_dir, "also write result.json, spec.resolved.json and reactions.csv into DIR");
+  bool run_csv = false;
+  run_cmd->add_option("--out", out_dir, "also write result.json, spec.resolved.json, result.h5 and result.xdmf into DIR (docs/result_file.md)");
+  run_cmd->add_flag("--csv", run_csv, "with --out: also write reactions.csv and out_of_balance.csv (as `ccmpd export --csv`)");
   run_cmd->add_flag("-q,--quiet", quiet, "no progress lines");
 
   std::string validate_path;
   auto* validate_cmd = app.add_subcommand("validate", "Check a spec (schema and semantic rules) without running it");
   validate_cmd->add_option("spec", validate_path, "spec file (JSON)")->required();
+
+  std::string export_file, export_csv_dir;
+  auto* export_cmd = app.add_subcommand("export", "Export the node arrays of a result file (DIR/result.h5 of `ccmpd run --out DIR`) as CSV");
+  export_cmd->add_option("file", export_file, "result file (result.h5)")->required();
+  export_cmd->add_option("--csv", export_csv_dir, "write reactions.csv (and out_of_balance.csv where the file has the map) into DIR")->required();
 
   auto service_commands = ccmpd::server::register_service_commands(app);  // serve, study (server/)
   auto nightly_commands = ccmpd::server::register_nightly_commands(app);  // baseline, compare, nightly, slurm-task
@@ -162,7 +186,14 @@ int main(int argc, char** argv) {
   }
   if (service_commands->selected()) return service_commands->run();
   if (nightly_commands->selected()) return nightly_commands->run();
-  if (*run_cmd) return cmd_run(spec_path, out_dir, quiet);
+  if (*run_cmd) {
+    if (run_csv && out_dir.empty()) {
+      std::fprintf(stderr, "ccmpd: run: --csv needs --out DIR\n");
+      return exit_code(ErrorKind::invalid_spec);
+    }
+    return cmd_run(spec_path, out_dir, run_csv, quiet);
+  }
+  if (*export_cmd) return cmd_export(export_file, export_csv_dir);
   if (*validate_cmd) return cmd_validate(validate_path);
   return exit_failed;
 }

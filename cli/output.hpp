@@ -1,5 +1,7 @@
 #pragma once
-// Files written by `ccmpd run --out DIR`: result.json, spec.resolved.json, reactions.csv.
+// Files written by `ccmpd run --out DIR`: spec.resolved.json, result.h5 + result.xdmf (the result
+// file, io/result_file.hpp), with --csv also reactions.csv and out_of_balance.csv, and result.json
+// last (its presence marks a complete directory).
 #include <string>
 
 #include "core/error.hpp"
@@ -23,10 +25,14 @@ class RealDisk final : public Disk {
   bool make_dirs(const std::string& path, std::string& err) override;
 };
 
-/// Writes the run's files into dir; all or nothing is promised per file (atomic renames).
-Outcome<bool> write_outputs(Disk& disk, const std::string& dir, const Result& result, const Spec& spec);
+struct OutputOptions {
+  bool csv = false;  // also reactions.csv / out_of_balance.csv (the exports of `ccmpd export --csv`)
+};
 
-/// The reactions as CSV: node, coordinates, kind (FEM/PD), F components.
+/// Writes the run's files into dir; all or nothing is promised per file (atomic renames).
+Outcome<bool> write_outputs(Disk& disk, const std::string& dir, const Result& result, const Spec& spec, const OutputOptions& options = {});
+
+/// The reactions as CSV: node, coordinates, kind (FEM/PD), F components (io/csv_text.hpp).
 std::string reactions_csv(const Result& result, int dim);
 
 /// The per-node out-of-balance map (nodes with a non-zero share of sum F only), when the scene has one.

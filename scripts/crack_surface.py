@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """The crack surface of a 3D crack run at a few snapshot steps (the paper's figure 22 view) and its
-e_r history of both schemes (figure 23), drawn from the run file `run.h5` of `ccmpd run --out DIR`.
+e_r history of both schemes (figure 23), drawn from the result file `result.h5` of `ccmpd run --out DIR` (docs/result_file.md).
 
-    /usr/bin/python3 scripts/crack_surface.py DIR/run.h5 docs/brokenshire_crack.png \
+    /usr/bin/python3 scripts/crack_surface.py DIR/result.h5 docs/brokenshire_crack.png \
         [--er docs/brokenshire_e_r.png] [--threshold 0.3] [--steps 10 20 30]
 
 Nodes whose damage (1 - alive bond volume / initial bond volume) exceeds the threshold are drawn,
@@ -34,25 +34,25 @@ def box_edges(lo, hi):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_h5")
+    ap.add_argument("result_h5")
     ap.add_argument("out_png")
     ap.add_argument("--er", help="also draw the e_r history of both schemes into this PNG")
     ap.add_argument("--threshold", type=float, default=0.3, help="damage above which a node is drawn (default 0.3)")
     ap.add_argument("--steps", type=int, nargs="*", help="snapshot steps to draw (default: up to 4, evenly chosen)")
     a = ap.parse_args()
 
-    with h5py.File(a.run_h5, "r") as f:
-        xyz = f["/mesh/coordinates"][()]
+    with h5py.File(a.result_h5, "r") as f:
+        xyz = f["/nodes/coordinates"][()]
         if xyz.shape[1] != 3:
-            sys.exit(f"{a.run_h5}: a {xyz.shape[1]}D run; this script draws 3D crack surfaces")
+            sys.exit(f"{a.result_h5}: a {xyz.shape[1]}D run; this script draws 3D crack surfaces")
         names = sorted(f["/steps"].keys())
-        snaps = {int(n): (f[f"/steps/{n}/damage"][()], float(f[f"/steps/{n}/load"][()])) for n in names}
-        hist = {k: f[f"/history/{k}"][()] for k in f["/history"].keys()}
+        snaps = {int(n): (f[f"/steps/{n}/damage"][()], float(f[f"/steps/{n}"].attrs["load"])) for n in names}
+        hist = {k: f[f"/history/{k}"][()] for k in f["/history"].keys() if k != "json"}
 
     steps = a.steps or [sorted(snaps)[int(round(i))] for i in np.linspace(0, len(snaps) - 1, min(4, len(snaps)))]
     missing = [s for s in steps if s not in snaps]
     if missing:
-        sys.exit(f"no snapshot at steps {missing}; the run file has {sorted(snaps)}")
+        sys.exit(f"no snapshot at steps {missing}; the result file has {sorted(snaps)}")
     lo, hi = xyz.min(axis=0), xyz.max(axis=0)
     fig = plt.figure(figsize=(4.2 * len(steps), 4.0))
     for i, s in enumerate(steps):
@@ -73,7 +73,7 @@ def main():
     if a.er:
         fig, ax = plt.subplots(figsize=(6, 3.5))
         step = hist["step"]
-        for key, label in (("e_r_scheme1", "scheme 1"), ("e_r_scheme2", "scheme 2")):
+        for key, label in (("e_r.scheme1", "scheme 1"), ("e_r.scheme2", "scheme 2")):
             if key in hist:
                 ax.semilogy(step, np.maximum(hist[key], 1e-16), label=label, lw=1)
         ax.set_xlabel("load step")

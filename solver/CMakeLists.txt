@@ -3,7 +3,7 @@
 #
 #   scenes    bar1d, plate2d, three_point_bending, brokenshire; the scene table; run()
 #   fracture  the sequentially linear crack driver, its unit-load operator and solver backends
-#   io        HDF5/XDMF run files
+#   io        the result file (HDF5 + XDMF sidecar) and its CSV exports
 #   models    2D and 3D state-based PD coupled to FEM (K, rows, reactions from the laws), PDDO
 #   spec      the spec parser (JSON Schema + semantic rules, scenes through a registry), Result
 #   linalg    UMFPACK LU, Woodbury row updates, constraints, block rows
@@ -39,7 +39,7 @@ add_library(ccmpd_spec STATIC spec/spec.cpp spec/result.cpp spec/resources.cpp)
 target_include_directories(ccmpd_spec PUBLIC ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_spec PUBLIC ccmpd_core PRIVATE OpenSSL::Crypto)
 
-add_library(ccmpd_io STATIC io/hdf5_output.cpp)
+add_library(ccmpd_io STATIC io/result_file.cpp io/csv_text.cpp)
 target_include_directories(ccmpd_io PRIVATE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES})
 

@@ -21,6 +21,8 @@ target_sources(ccmpd_tests PRIVATE unit/test_hex8.cpp verification/test_state_ba
   verification/test_brokenshire_small.cpp unit/test_pddo_3d.cpp)
 # Adaptive switching (switching.scheme "e_r" and "d2") in 2D and 3D.
 target_sources(ccmpd_tests PRIVATE verification/test_adaptive_switching.cpp)
+# The result file (result.h5 + result.xdmf) and its CSV exports.
+target_sources(ccmpd_tests PRIVATE unit/test_result_file.cpp)
 target_link_libraries(ccmpd_tests PRIVATE ccmpd_solver ccmpd_cli_output GTest::gtest_main)
 target_compile_definitions(ccmpd_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_include_directories(ccmpd_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

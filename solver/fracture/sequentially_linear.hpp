@@ -337,6 +337,10 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
       snap.d2 = pddo::d2_indicator(model, snap.displacement);  // D^2(u), (90), over the alive bonds
       snap.node_kind.resize(n);
       for (std::size_t p = 0; p < n; ++p) snap.node_kind[p] = static_cast<int>(model.kind[p]);
+      if (P.scheme2) {  // the scheme 2 typing of this bond state (kind2: recomputed whenever bonds broke)
+        snap.node_kind_scheme2.resize(n);
+        for (std::size_t p = 0; p < n; ++p) snap.node_kind_scheme2[p] = static_cast<int>(kind2[p]);
+      }
       r.snapshots.push_back(std::move(snap));
       post_s += seconds_since(ts);
     }

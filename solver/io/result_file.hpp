@@ -1,6 +1,8 @@
 #pragma once
 // The one result file of a run, for every scene (1D, 2D, 3D): `result.h5` plus its XDMF sidecar
-// `result.xdmf` (ParaView: open the .xdmf). Written by the engine (`ccmpd run --out DIR`), adopted
+// `result.xdmf` (ParaView: open the .xdmf; written for every scene: a Temporal collection over the
+// snapshot steps on /mesh/cells, or, for a scene without snapshots, one grid of the node fields on
+// a Polyvertex topology). Written by the engine (`ccmpd run --out DIR`), adopted
 // as it is by the service (the worker and the Slurm task move it into the data directory and add
 // the attempt's attributes), read by the field endpoints, `ccmpd export` and the tests.
 //
@@ -20,10 +22,12 @@
 //                          without the key holds NaN)
 //   /mesh/cells            cells x 4 (quadrilaterals) | cells x 8 (hexahedra, VTK order), int64
 //                          node indices; where the scene has cells
+//   /mesh/zeros            n zeros, 1D only: the Y and Z of the XDMF geometry (X_Y_Z)
 //   /steps/<NNNNNN>/       one group per snapshot step (zero-padded to 6 digits), attributes step
 //                          (int64) and load; datasets displacement (n x 3; 2D: u_z = 0), damage (n),
 //                          node_type (n: the run's typing, 0 FEM / 1 PD), node_type_scheme2 (n,
-//                          where scheme 2 ran), D2 (n: D^2(u), (90)); chunked + deflate
+//                          where scheme 2 ran), D2 (n: D^2(u), (90)); chunked + shuffle + deflate
+//                          (level 1); /nodes and /mesh are contiguous, uncompressed (speed)
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -42,6 +46,22 @@ inline constexpr const char* result_format = "ccmpd-result/2";
 /// Writes `path` (a temporary name, fsynced and renamed: commit_file) and, where the result has
 /// snapshots, the XDMF sidecar next to it (same stem, ".xdmf"). All or nothing per file.
 Outcome<bool> write_result_file(const std::string& path, const Result& result, const Spec& spec);
+
+/// The storage choices of write_result_file (its defaults; bench/bench_result_file.cpp measures others).
+struct WriteOptions {
+  int snapshot_deflate = 1;  // /steps/*: chunked + shuffle + deflate at this level (0: contiguous)
+  int node_deflate = 0;      // /nodes/*: 0 contiguous, uncompressed (speed: docs/benchmarks.md)
+};
+Outcome<bool> write_result_file(const std::string& path, const Result& result, const Spec& spec, const WriteOptions& options);
+
+/// The XDMF sidecar of `result` for the HDF5 file named `h5_name` (relative to the .xdmf). It names
+/// only datasets write_result_file writes for the same result.
+std::string result_xdmf(const Result& result, const Spec& spec, const std::string& h5_name);
+
+/// One dataset by its HDF5 path (e.g. "/history/e_r.scheme1"), converted to double, flattened
+/// row-major, with its shape. A missing dataset is ErrorKind::invalid_spec, an unreadable file io.
+Outcome<std::vector<double>> read_hdf5_doubles(const std::string& path, const std::string& dataset,
+                                               std::vector<std::size_t>* shape = nullptr);
 
 /// What the service adds to an adopted file (opened read-write in place, before it is committed).
 struct AttemptAttributes {

@@ -136,12 +136,44 @@ std::vector<double> apply_stiffness_reference(const Model& model, const std::vec
 }
 
 std::array<double, 2> abs_product_sum(const Model& model, const std::vector<double>& u) {
+  // The same terms as the row visitor emits (each bond block |k u_q| and the diagonal block of a PD
+  // row, the 16 element blocks of a FEM row), summed per row. PD rows in the bulk take the family
+  // as linear offsets (no bounds checks): on table 9's largest case this was a quarter of the run
+  // through the visitor on one thread.
+  const auto nx = static_cast<long>(model.nx()), ny = static_cast<long>(model.ny());
+  struct Full { long off; double kxx, kxy, kyy; };
+  std::vector<Full> family;
+  double dxx = 0, dxy = 0, dyy = 0;
+  for (const Bond& b : model.bonds) {
+    family.push_back({b.dj * nx + b.di, b.kxx, b.kxy, b.kyy});
+    dxx += b.kxx; dxy += b.kxy; dyy += b.kyy;
+  }
+  const int reach = stencil_reach(model);
+  const double* U = u.data();
   double ax = 0, ay = 0;
-  for (std::size_t p = 0; p < model.nodes(); ++p)
-    visit_row(model, p, [&](std::size_t q, double b00, double b01, double b10, double b11) {
-      ax += std::fabs(b00 * u[2 * q]) + std::fabs(b01 * u[2 * q + 1]);
-      ay += std::fabs(b10 * u[2 * q]) + std::fabs(b11 * u[2 * q + 1]);
-    });
+#pragma omp parallel for schedule(static) reduction(+ : ax, ay)
+  for (long j = 0; j < ny; ++j) {
+    for (long i = 0; i < nx; ++i) {
+      const long p = j * nx + i;
+      double sx = 0, sy = 0;
+      if (pd_term_enters_row(model.kind[static_cast<std::size_t>(p)]) && family_inside(model, i, j, reach)) {
+        for (const Full& b : family) {
+          const double* uq = U + 2 * (p + b.off);
+          sx += std::fabs(b.kxx * uq[0]) + std::fabs(b.kxy * uq[1]);
+          sy += std::fabs(b.kxy * uq[0]) + std::fabs(b.kyy * uq[1]);
+        }
+        sx += std::fabs(dxx * U[2 * p]) + std::fabs(dxy * U[2 * p + 1]);
+        sy += std::fabs(dxy * U[2 * p]) + std::fabs(dyy * U[2 * p + 1]);
+      } else {
+        visit_row(model, static_cast<std::size_t>(p), [&](std::size_t q, double b00, double b01, double b10, double b11) {
+          sx += std::fabs(b00 * U[2 * q]) + std::fabs(b01 * U[2 * q + 1]);
+          sy += std::fabs(b10 * U[2 * q]) + std::fabs(b11 * U[2 * q + 1]);
+        });
+      }
+      ax += sx;
+      ay += sy;
+    }
+  }
   return {ax, ay};
 }
 

@@ -22,14 +22,15 @@ struct InterfaceReport {
   nlohmann::json extra = nlohmann::json::object();  // scene-specific additions
 };
 
-/// Node fields at one load step, kept for the HDF5 run file; not printed.
+/// Node fields at one load step, kept for the result file (/steps/<NNNNNN>/, io/result_file.hpp); not printed.
 struct FieldSnapshot {
   int step = 0;
   double load = 0.0;
   std::vector<double> displacement;  // dim values per node
   std::vector<double> damage;        // 1 - intact/initial bond area, per node
   std::vector<double> d2;            // D^2(u) (90), per node
-  std::vector<int> node_kind;        // 0 FEM, 1 PD
+  std::vector<int> node_kind;        // the run's typing: 0 FEM, 1 PD
+  std::vector<int> node_kind_scheme2;  // the scheme 2 typing (2 delta round the broken bonds); empty where scheme 2 did not run
 };
 
 struct Timings {
@@ -61,8 +62,8 @@ struct Result {
   std::vector<double> reactions;    // dim values per node, F = K u
   std::vector<double> node_out_of_balance;  // dim values per node: share of sum F (plate2d); may be empty
   std::vector<int> node_kind;       // 0 FEM, 1 PD
-  std::vector<FieldSnapshot> snapshots;  // per-step node fields for the HDF5 run file (crack scenes)
-  std::vector<long long> cells;          // node indices per cell for the run file: 4 per quad (2D), 8 per hexahedron (3D, VTK order); may be empty
+  std::vector<FieldSnapshot> snapshots;  // per-step node fields for the result file (crack scenes)
+  std::vector<long long> cells;          // node indices per cell for the result file: 4 per quad (2D), 8 per hexahedron (3D, VTK order); may be empty
 };
 
 /// The result document: the contract's keys plus the resolved spec, its SHA-256 and the code version.

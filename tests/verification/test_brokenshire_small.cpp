@@ -1,6 +1,6 @@
 // The brokenshire scene on a tiny model (tests/specs/brokenshire_tiny.json: 200 x 50 x 50 mm,
-// dx = 10 mm, m = 2, 20 steps, 3 break events; a few seconds): the 3D HDF5/XDMF run file written by
-// `ccmpd run --out DIR` (cli::write_outputs), read back with the HDF5 C API.
+// dx = 10 mm, m = 2, 20 steps, 3 break events; a few seconds): the 3D result file result.h5 and its
+// XDMF sidecar written by `ccmpd run --out DIR` (cli::write_outputs), read back with the HDF5 C API.
 #include <unistd.h>
 
 #include <Eigen/Core>
@@ -14,11 +14,12 @@
 #include <sstream>
 
 #include "scenes/brokenshire.hpp"
-#include "io/hdf5_output.hpp"
+#include "io/result_file.hpp"
 #include "output.hpp"
 #include "test_support.hpp"
 
 using namespace ccmpd;
+using ccmpd::io::read_hdf5_doubles;
 using ccmpd::testing::load_json;
 using ccmpd::testing::parse_or_fail;
 using ccmpd::testing::run_or_fail;
@@ -72,13 +73,13 @@ TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
   cli::RealDisk disk;
   auto written = cli::write_outputs(disk, dir.path.string(), r, tiny());
   ASSERT_TRUE(written.ok()) << format_errors(written.errors());
-  const std::string h5 = (dir.path / "run.h5").string();
-  ASSERT_TRUE(std::filesystem::exists(h5)) << "write_outputs must write run.h5 for a brokenshire run";
-  ASSERT_TRUE(std::filesystem::exists(dir.path / "run.xdmf"));
+  const std::string h5 = (dir.path / "result.h5").string();
+  ASSERT_TRUE(std::filesystem::exists(h5)) << "write_outputs must write result.h5 for a brokenshire run";
+  ASSERT_TRUE(std::filesystem::exists(dir.path / "result.xdmf"));
 
   // Mesh: n x 3 coordinates equal to the result's, active cells x 8.
   std::vector<std::size_t> shape;
-  auto xyz = read_hdf5_doubles(h5, "/mesh/coordinates", &shape);
+  auto xyz = read_hdf5_doubles(h5, "/nodes/coordinates", &shape);
   ASSERT_TRUE(xyz.ok()) << format_errors(xyz.errors());
   ASSERT_EQ(shape, (std::vector<std::size_t>{n, 3}));
   for (std::size_t k = 0; k < 3 * n; ++k) ASSERT_EQ((*xyz)[k], r.coordinates[k]) << "coordinate " << k;
@@ -196,12 +197,12 @@ TEST(BrokenshireOutput, RunFileIsThreeDimensional) {
   for (double d : *last_damage) damaged += d > 0.0 ? 1 : 0;
   EXPECT_GT(damaged, 0u);
   // History datasets: one entry per step.
-  auto er = read_hdf5_doubles(h5, "/history/e_r_scheme1", &shape);
+  auto er = read_hdf5_doubles(h5, "/history/e_r.scheme1", &shape);
   ASSERT_TRUE(er.ok());
   EXPECT_EQ(shape, (std::vector<std::size_t>{r.history.size()}));
 
   // XDMF: hexahedra, XYZ, the right dimensions, one grid per snapshot.
-  std::ifstream in(dir.path / "run.xdmf");
+  std::ifstream in(dir.path / "result.xdmf");
   std::stringstream buf;
   buf << in.rdbuf();
   const std::string x = buf.str();
@@ -235,11 +236,11 @@ TEST(BrokenshireOutput, TwoDimensionalResultKeepsQuadrilaterals) {
   r.history = nlohmann::json::array({{{"step", 3}, {"load", 0.5}}});
   TempDir dir;
   std::filesystem::create_directories(dir.path);
-  auto ok = write_run_hdf5(dir.path.string(), r, tiny());
+  auto ok = io::write_result_file((dir.path / "result.h5").string(), r, tiny());
   ASSERT_TRUE(ok.ok()) << format_errors(ok.errors());
-  const std::string h5 = (dir.path / "run.h5").string();
+  const std::string h5 = (dir.path / "result.h5").string();
   std::vector<std::size_t> shape;
-  auto xy = read_hdf5_doubles(h5, "/mesh/coordinates", &shape);
+  auto xy = read_hdf5_doubles(h5, "/nodes/coordinates", &shape);
   ASSERT_TRUE(xy.ok());
   EXPECT_EQ(shape, (std::vector<std::size_t>{6, 2}));
   EXPECT_EQ(*xy, r.coordinates);
@@ -256,7 +257,7 @@ TEST(BrokenshireOutput, TwoDimensionalResultKeepsQuadrilaterals) {
   auto d2 = read_hdf5_doubles(h5, "/steps/000003/D2", &shape);
   ASSERT_TRUE(d2.ok());
   EXPECT_EQ(*d2, s.d2);
-  const std::string x = run_xdmf(r, "run.h5");
+  const std::string x = io::result_xdmf(r, tiny(), "result.h5");
   EXPECT_EQ(count_of(x, "TopologyType=\"Quadrilateral\" NumberOfElements=\"2\""), 1u);
   EXPECT_EQ(count_of(x, "GeometryType=\"XY\""), 1u);
   EXPECT_EQ(count_of(x, "Dimensions=\"2 4\""), 1u);

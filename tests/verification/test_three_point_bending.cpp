@@ -10,11 +10,12 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "io/hdf5_output.hpp"
+#include "io/result_file.hpp"
 #include "test_support.hpp"
 #include "scenes/three_point_bending.hpp"
 
 using namespace ccmpd;
+using ccmpd::io::read_hdf5_doubles;
 
 namespace {
 const Result& coarse_result() {
@@ -118,28 +119,75 @@ TEST(ThreePointBending, RunFileHoldsHistoryAndFields) {
   const auto spec = ccmpd::testing::parse_or_fail(ccmpd::testing::load_json("jobs/three_point_bending/coarse.json"));
   const std::string dir = std::filesystem::temp_directory_path() / ("ccmpd_tpb_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
-  ASSERT_TRUE(write_run_hdf5(dir, r, spec));
+  ASSERT_TRUE(io::write_result_file(dir + "/result.h5", r, spec));
   std::vector<std::size_t> shape;
-  auto er = read_hdf5_doubles(dir + "/run.h5", "/history/e_r_scheme1", &shape);
+  auto er = read_hdf5_doubles(dir + "/result.h5", "/history/e_r.scheme1", &shape);
   ASSERT_TRUE(er);
   ASSERT_EQ(er->size(), r.history.size());
   EXPECT_EQ((*er)[20], r.history[20]["e_r"]["scheme1"].get<double>());
-  auto tip = read_hdf5_doubles(dir + "/run.h5", "/history/crack_tip", &shape);
+  auto tip = read_hdf5_doubles(dir + "/result.h5", "/history/crack_tip", &shape);
   ASSERT_TRUE(tip);
   EXPECT_EQ(shape, (std::vector<std::size_t>{r.history.size(), 2}));
   const auto& snap = r.snapshots.back();
   char name[64];
   std::snprintf(name, sizeof name, "/steps/%06d/damage", snap.step);
-  auto dmg = read_hdf5_doubles(dir + "/run.h5", name);
+  auto dmg = read_hdf5_doubles(dir + "/result.h5", name);
   ASSERT_TRUE(dmg);
   ASSERT_EQ(dmg->size(), snap.damage.size());
   EXPECT_EQ(*dmg, snap.damage);
   std::snprintf(name, sizeof name, "/steps/%06d/displacement", snap.step);
-  auto u = read_hdf5_doubles(dir + "/run.h5", name, &shape);
+  auto u = read_hdf5_doubles(dir + "/result.h5", name, &shape);
   ASSERT_TRUE(u);
   EXPECT_EQ(shape, (std::vector<std::size_t>{snap.damage.size(), 3}));
   EXPECT_EQ((*u)[3 * 7 + 1], snap.displacement[2 * 7 + 1]);
-  EXPECT_TRUE(std::filesystem::exists(dir + "/run.xdmf"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/result.xdmf"));
+  // The reader: every snapshot step listed with its fields (scheme 2 ran: its typing too), and
+  // read_field returns the Result's arrays.
+  const std::string h5 = dir + "/result.h5";
+  auto idx = io::read_field_index(h5);
+  ASSERT_TRUE(idx) << format_errors(idx.errors());
+  EXPECT_EQ(idx->dim, 2);
+  EXPECT_EQ(idx->nodes, r.node_kind.size());
+  EXPECT_EQ(idx->cells, r.cells.size() / 4);
+  ASSERT_EQ(idx->steps.size(), r.snapshots.size());
+  for (std::size_t k = 0; k < r.snapshots.size(); ++k) {
+    const auto& s = r.snapshots[k];
+    EXPECT_EQ(idx->steps[k].step, s.step);
+    EXPECT_EQ(idx->steps[k].load, s.load);
+    EXPECT_EQ(idx->steps[k].fields, (std::vector<std::string>{"D2", "damage", "displacement", "node_type", "node_type_scheme2"}));
+    ASSERT_EQ(s.node_kind_scheme2.size(), s.node_kind.size()) << "scheme 2 runs by default";
+    auto k2 = io::read_field(h5, "node_type_scheme2", s.step);
+    ASSERT_TRUE(k2);
+    EXPECT_EQ(k2->data, std::vector<double>(s.node_kind_scheme2.begin(), s.node_kind_scheme2.end()));
+    auto d2 = io::read_field(h5, "D2", s.step);
+    ASSERT_TRUE(d2);
+    EXPECT_EQ(d2->data, s.d2);
+  }
+  // Scheme 2 is scheme 1 widened to 2 delta: it keeps every PD node of the run's typing, and more.
+  const auto& last = r.snapshots.back();
+  std::size_t pd1 = 0, pd2 = 0;
+  for (std::size_t p = 0; p < last.node_kind.size(); ++p) {
+    EXPECT_TRUE(last.node_kind[p] == 0 || last.node_kind_scheme2[p] == 1) << "node " << p;
+    pd1 += last.node_kind[p];
+    pd2 += last.node_kind_scheme2[p];
+  }
+  EXPECT_GT(pd2, pd1);
+  for (const auto& h : r.history)
+    if (h["step"].get<int>() == last.step) {
+      EXPECT_EQ(static_cast<double>(pd2), h["pd_nodes_scheme2"].get<double>());
+    }
+  auto cells = io::read_field(h5, "cells");
+  ASSERT_TRUE(cells);
+  EXPECT_EQ(cells->data, std::vector<double>(r.cells.begin(), r.cells.end()));
+  auto coords = io::read_field(h5, "coordinates");
+  ASSERT_TRUE(coords);
+  EXPECT_EQ(coords->data, r.coordinates);
+  auto e2 = io::read_field(h5, "history/e_r.scheme2");
+  ASSERT_TRUE(e2);
+  EXPECT_EQ(e2->data.back(), r.history.back()["e_r"]["scheme2"].get<double>());
+  auto unknown = io::read_field(h5, "damage", last.step + 1);
+  ASSERT_FALSE(unknown);
+  EXPECT_NE(unknown.errors().front().reason.find("no step " + std::to_string(last.step + 1)), std::string::npos);
   std::filesystem::remove_all(dir);
 }
 
