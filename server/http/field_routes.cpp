@@ -11,7 +11,6 @@
 
 #include "http/http.hpp"
 #include "io/result_file.hpp"
-#include "store/h5_result.hpp"
 #include "store/store.hpp"
 #include "studies/report.hpp"
 #include "studies/service.hpp"
@@ -41,7 +40,7 @@ void send_problem(const httplib::Request& req, httplib::Response& res, int statu
 }
 
 void unprocessable(const httplib::Request& req, httplib::Response& res, const std::string& param, const std::string& why) {
-  send_problem(req, res, 422, "Bad Query", param + ": " + why, {Error{"/" + param, why, ErrorKind::invalid_spec}});
+  send_problem(req, res, 422, "Bad Query", param + " " + why, {Error{"/" + param, why, ErrorKind::invalid_spec}});
 }
 
 /// A whole number 0 .. limit written in decimal digits only; nullopt otherwise.
@@ -83,42 +82,21 @@ std::optional<std::pair<JobRow, std::string>> stored_file(Store& store, const ht
   return std::pair{*job, result->h5_path};
 }
 
-/// The file's index; a "ccmpd-result/1" file (written before the engine's result.h5) has node
-/// fields and a history but no steps and no cells.
+/// The file's index. A "ccmpd-result/1" file (written by the service before the engine wrote
+/// result.h5) has node and history fields but no steps, no cells and no dim attribute: its dim is
+/// the column count of /nodes/coordinates.
 Outcome<io::FieldIndex> field_index(const std::string& path) {
   auto index = io::read_field_index(path);
-  if (index) return index;
-  auto old = read_result_file(path);
-  if (!old || (*old).value("format", "") != "ccmpd-result/1") return index.errors();
-  io::FieldIndex i;
-  i.format = "ccmpd-result/1";
-  i.scene = (*old).value("scene", "");
-  const json& nodes = (*old).contains("nodes") ? (*old)["nodes"] : json::object();
-  for (const auto& [name, v] : nodes.items()) {
-    if (!v.is_object()) continue;
-    i.node_fields.push_back(name);
-    if (name == "coordinates" && v["shape"].size() >= 1) {
-      i.nodes = v["shape"][0].get<std::size_t>();
-      i.dim = v["shape"].size() == 2 ? v["shape"][1].get<int>() : 1;
+  if (!index) return index;
+  if (index->format.rfind("ccmpd-result/", 0) != 0)
+    return Error{"", path + " is not a ccmpd result file (format '" + index->format + "')", ErrorKind::io};
+  if (index->format == "ccmpd-result/1") {
+    if (auto xy = io::read_field(path, "coordinates"); xy && !xy->shape.empty()) {
+      index->nodes = xy->shape[0];
+      index->dim = xy->shape.size() >= 2 ? static_cast<int>(xy->shape[1]) : 1;
     }
   }
-  if ((*old).contains("history_datasets"))
-    for (const auto& h : (*old)["history_datasets"])
-      if (h != "json") i.history_fields.push_back(h.get<std::string>());
-  return i;
-}
-
-/// A node field of a "ccmpd-result/1" file (the engine's reader knows the /2 layout).
-Outcome<io::Field> old_node_field(const std::string& path, const std::string& name) {
-  auto old = read_result_file(path);
-  if (!old) return old.errors();
-  const json& nodes = (*old).contains("nodes") ? (*old)["nodes"] : json::object();
-  if (!nodes.contains(name) || !nodes[name].is_object()) return Error{"", "no field " + name, ErrorKind::invalid_spec};
-  io::Field f;
-  f.name = name;
-  for (const auto& d : nodes[name]["shape"]) f.shape.push_back(d.get<std::size_t>());
-  f.data = nodes[name]["data"].get<std::vector<double>>();
-  return f;
+  return index;
 }
 
 json index_view(const JobRow& job, const io::FieldIndex& index) {
@@ -205,7 +183,7 @@ void one_field(Store& store, const httplib::Request& req, httplib::Response& res
     return send_problem(req, res, 404, "Not Found", "no field " + name + " in the result of " + ref + "; fields: " + list_text(all));
   }
   if (kind == FieldKind::cells && max_points)
-    return unprocessable(req, res, "max_points", "cells are not decimated (a decimated mesh has no cells); ask without max_points");
+    return unprocessable(req, res, "max_points", "is refused for cells: cells are not decimated (a decimated mesh has no cells)");
   if (kind != FieldKind::snapshot && step)
     return unprocessable(req, res, "step", "applies to the snapshot fields only (" + list_text(snapshot_names) + "), not to " + name);
   if (kind == FieldKind::snapshot) {
@@ -220,7 +198,6 @@ void one_field(Store& store, const httplib::Request& req, httplib::Response& res
   }
 
   auto field = io::read_field(stored->second, name, kind == FieldKind::snapshot ? step : std::nullopt);
-  if (!field && kind == FieldKind::node && index->format == "ccmpd-result/1") field = old_node_field(stored->second, name);
   if (!field) {
     const bool missing = field.errors().front().kind == ErrorKind::invalid_spec;
     return send_problem(req, res, missing ? 404 : 500, missing ? "Not Found" : "Result File Unreadable",

@@ -736,3 +736,40 @@ TEST(Http, TheNodesEndpointReadsTheNewFile) {
   EXPECT_EQ(n["coordinates"][2 * 4 + 1], 1.0);
   EXPECT_EQ(n["reactions"][1], 1e-3);
 }
+
+// A data directory written before result.h5 holds "ccmpd-result/1" files: their node and history
+// fields are served, with no steps and no cells.
+TEST(Http, FieldsOfAnOldFormatFile) {
+  TestServer s(opts(false, 0));
+  auto& store = s.store();
+  const auto id = store.submit_job(NewJob{"h1", {{"scene", "plate2d"}}, "plate2d"}, false).id;
+  auto claim = store.claim("test", 30);
+  ASSERT_TRUE(claim);
+  const std::string path = s.dir() / "old.h5";
+  std::filesystem::copy_file(ccmpd::test::source_path("tests/service/data/ccmpd-result-1.h5"), path);
+  ResultRecord record;
+  record.result = {{"scene", "plate2d"}};
+  record.summary = {{"e_r", {5.78e-4, 1.25e-3}}};
+  record.h5_path = path;
+  ASSERT_TRUE(store.complete(*claim, record));
+  auto c = s.client();
+  const std::string base = "/v1/jobs/" + job_ref(id) + "/fields";
+  auto index = c.Get(base.c_str());
+  ASSERT_EQ(index->status, 200) << index->body;
+  const json i = body_of(index);
+  EXPECT_EQ(i["format"], "ccmpd-result/1");
+  EXPECT_EQ(i["dim"], 2);
+  EXPECT_EQ(i["nodes"], 3);
+  EXPECT_EQ(i["cells"], 0);
+  EXPECT_EQ(i["steps"], json::array());
+  EXPECT_EQ(i["history_fields"], json::array({"e_r.fem", "e_r.pd", "load", "step"}));
+  auto reactions = c.Get((base + "/reactions").c_str());
+  ASSERT_EQ(reactions->status, 200) << reactions->body;
+  EXPECT_EQ(body_of(reactions)["shape"], json::array({3, 2}));
+  EXPECT_EQ(body_of(reactions)["data"], json::array({1e-4, 2e-4, 0, 0, -1e-4, -2e-4}));
+  auto pd = c.Get((base + "/history/e_r.pd").c_str());
+  ASSERT_EQ(pd->status, 200) << pd->body;
+  EXPECT_EQ(body_of(pd)["data"], json::array({0.2, 0.4}));
+  EXPECT_EQ(c.Get((base + "/cells").c_str())->status, 404);
+  EXPECT_EQ(c.Get((base + "/damage?step=0").c_str())->status, 404);
+}

@@ -96,7 +96,10 @@ TEST(WorkerParsing, SummaryKeepsTheReportKeys) {
   EXPECT_EQ(s["e_r"][0], 5.0e-4);
   EXPECT_EQ(s["F_analytical"][0], -2.6e-7);
   EXPECT_FALSE(s.contains("history"));
-  EXPECT_FALSE(s.contains("e_r_schemes"));  // bar1d: its history's e_r is no per-typing number
+  // A run without a per-typing e_r history (bar1d, plate2d) gets no e_r_schemes.
+  json plain = json::parse(kResult);
+  plain.erase("history");
+  EXPECT_FALSE(summarise_result(plain).contains("e_r_schemes"));
 }
 
 TEST(WorkerParsing, CrackRunsSummariseTheSchemeErOfTheHistory) {
