@@ -81,7 +81,7 @@ int main(int argc, char** argv) {
     s.d2[p] = std::fabs(r->reactions[2 * p]);
   }
   snap.snapshots.push_back(std::move(s));
-  for (int z : {0, 1, 4}) out["one_snapshot"].push_back(measure(snap, io::WriteOptions{z, 0}));
+  for (int z : {0, 1, 4}) out["one_snapshot"].push_back(measure(snap, io::WriteOptions{z, 1}));
   {
     double best = 1e300;
     std::size_t bytes = 0;

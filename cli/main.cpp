@@ -144,7 +144,10 @@ int cmd_export(const std::string& h5, const std::string& csv_dir) {
     return exit_code(ErrorKind::invalid_spec);
   }
   auto written = io::export_csv(h5, csv_dir);
-  if (!written) return report_errors(written.errors(), "export");
+  if (!written) {
+    for (const auto& e : written.errors()) std::fprintf(stderr, "ccmpd: export: %s\n", e.reason.c_str());
+    return exit_code(written.errors().front().kind);
+  }
   for (const auto& f : *written) std::fprintf(stderr, "ccmpd: wrote %s\n", f.c_str());
   return exit_ok;
 }
@@ -154,7 +157,7 @@ int cmd_export(const std::string& h5, const std::string& csv_dir) {
 int main(int argc, char** argv) {
   CLI::App app{
       "ccmpd: coupled classical-continuum / peridynamic (CCM-PD) mechanics and its overall-equilibrium check\n"
-      "(Ongaro et al., CMAME 2021). Exit codes: 0 ok, 1 run failed, 2 invalid spec, 3 refused (resources)."};
+      "(Ongaro et al., CMAME 2021). Exit codes: 0 ok, 1 run failed, 2 invalid spec or command line, 3 refused (resources)."};
   app.set_version_flag("--version", std::string(ccmpd::code_version()));
   app.require_subcommand(1);
 
@@ -182,7 +185,9 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version exit 0; a bad command line is bad input, like a bad spec (exit 2).
+    const int rc = app.exit(e);
+    return rc == 0 ? exit_ok : exit_code(ErrorKind::invalid_spec);
   }
   if (service_commands->selected()) return service_commands->run();
   if (nightly_commands->selected()) return nightly_commands->run();

@@ -41,7 +41,8 @@ target_link_libraries(ccmpd_spec PUBLIC ccmpd_core PRIVATE OpenSSL::Crypto)
 
 add_library(ccmpd_io STATIC io/result_file.cpp io/csv_text.cpp)
 target_include_directories(ccmpd_io PRIVATE ${HDF5_INCLUDE_DIRS})
-target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES})
+find_package(ZLIB REQUIRED)  # the result file's chunks are deflated on all threads (io/result_file.cpp)
+target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES} ZLIB::ZLIB)
 
 # PETSc 3.18 (Debian petsc-dev: OpenMPI, hypre, MUMPS, 32-bit indices) for solver.type "petsc".
 # Only petsc_backend.cpp sees PETSc and MPI; the rest of the engine sees system_solver.hpp.
@@ -62,7 +63,7 @@ add_library(ccmpd_scenes STATIC
 target_link_libraries(ccmpd_scenes PUBLIC ccmpd_fracture ccmpd_models ccmpd_spec)
 
 if(OpenMP_CXX_FOUND)
-  foreach(lib ccmpd_linalg ccmpd_models ccmpd_scenes)
+  foreach(lib ccmpd_linalg ccmpd_models ccmpd_scenes ccmpd_io)
     target_link_libraries(${lib} PUBLIC OpenMP::OpenMP_CXX)
   endforeach()
 endif()

@@ -1,8 +1,10 @@
 #include "io/result_file.hpp"
 
 #include <hdf5.h>
+#include <zlib.h>
 
 #include <algorithm>
+#include <bit>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -22,10 +24,10 @@ namespace {
 
 using nlohmann::json;
 
-// Compression (WriteOptions; measured in docs/benchmarks.md, "result.h5"): the snapshot fields
-// are chunked, byte-shuffled and deflated at level 1; the /nodes arrays are contiguous and
-// uncompressed, which on table 9's largest case is the difference between meeting the speed target
-// and not.
+// Compression (WriteOptions; measured in docs/benchmarks.md, "result.h5"): the snapshot fields and
+// the /nodes arrays are chunked (65,536 rows), byte-shuffled and deflated at level 1. On table 9's
+// largest case that stores 77 MB of node arrays in 1.2 MB for ~0.1 s more than a contiguous write
+// (level 4: 0.96 MB for 3x the time); the chunks are deflated on all threads.
 constexpr hsize_t chunk_rows = 1 << 16;
 
 /// Closes an HDF5 identifier on scope exit.
@@ -97,30 +99,78 @@ void attr_int(hid_t loc, const std::string& name, std::int64_t v) {
   check(H5Awrite(attr, H5T_NATIVE_INT64, &v), name);
 }
 
-/// rows x cols values (rank 1 when cols == 1); deflate > 0: chunked, shuffled and deflated.
-void write_array(hid_t loc, const std::string& name, const void* data, hsize_t rows, hsize_t cols, hid_t file_type, hid_t mem_type,
-                 int deflate) {
+/// One chunk as HDF5's shuffle + deflate filters store it: the chunk's bytes transposed by byte
+/// position (H5Z shuffle: byte j of element i goes to j * count + i), then zlib's compress2 (H5Z
+/// deflate). `raw` is a whole chunk (the last one padded with zeros).
+std::vector<unsigned char> shuffle_deflate(const unsigned char* raw, std::size_t bytes, std::size_t elem, int level) {
+  const std::size_t count = bytes / elem;
+  std::vector<unsigned char> shuffled(bytes);
+  for (std::size_t i = 0; i < count; ++i)
+    for (std::size_t j = 0; j < elem; ++j) shuffled[j * count + i] = raw[i * elem + j];
+  uLongf len = compressBound(static_cast<uLong>(bytes));
+  std::vector<unsigned char> out(len);
+  if (compress2(out.data(), &len, shuffled.data(), static_cast<uLong>(bytes), level) != Z_OK) return {};
+  out.resize(len);
+  return out;
+}
+
+/// rows x cols values of `elem` bytes (rank 1 when cols == 1); deflate > 0: chunked, shuffled and
+/// deflated. HDF5 1.10 runs its filters on one thread, so the chunks are shuffled and deflated here
+/// on all threads (OpenMP) and stored with H5Dwrite_chunk; the file is the same as through the
+/// filter pipeline (h5py, h5dump and ParaView read it with the standard filters).
+void write_array(hid_t loc, const std::string& name, const void* data, hsize_t rows, hsize_t cols, std::size_t elem, hid_t file_type,
+                 hid_t mem_type, int deflate) {
   hsize_t dims[2] = {rows, cols};
   const int rank = cols == 1 ? 1 : 2;
   H5Id space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
   H5Id dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose);
-  if (deflate > 0 && rows > 0) {
-    hsize_t chunk[2] = {std::min(rows, chunk_rows), cols};
+  const bool deflated = deflate > 0 && rows > 0;
+  const hsize_t crows = std::min(rows, chunk_rows);
+  if (deflated) {
+    hsize_t chunk[2] = {crows, cols};
     check(H5Pset_chunk(dcpl, rank, chunk), name + " (chunks)");
     check(H5Pset_shuffle(dcpl), name + " (shuffle)");
     check(H5Pset_deflate(dcpl, static_cast<unsigned>(deflate)), name + " (deflate)");
   }
   H5Id set(H5Dcreate2(loc, name.c_str(), file_type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT), H5Dclose);
   if (!set.ok()) throw H5Failure("HDF5: cannot create " + name);
-  if (rows * cols > 0) check(H5Dwrite(set, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), name);
+  if (rows * cols == 0) return;
+  if (!deflated) {
+    check(H5Dwrite(set, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), name);
+    return;
+  }
+  // The stored chunks are little-endian (the file types are *LE); so is this machine's memory.
+  static_assert(std::endian::native == std::endian::little, "chunks are written in the memory byte order");
+  const std::size_t chunks = static_cast<std::size_t>((rows + crows - 1) / crows);
+  const std::size_t row_bytes = static_cast<std::size_t>(cols) * elem, chunk_bytes = static_cast<std::size_t>(crows) * row_bytes;
+  const auto* bytes = static_cast<const unsigned char*>(data);
+  std::vector<std::vector<unsigned char>> packed(chunks);
+#pragma omp parallel for schedule(dynamic, 1)
+  for (long long c = 0; c < static_cast<long long>(chunks); ++c) {
+    const std::size_t first = static_cast<std::size_t>(c) * static_cast<std::size_t>(crows);
+    const std::size_t n = std::min(static_cast<std::size_t>(crows), static_cast<std::size_t>(rows) - first);
+    const unsigned char* raw = bytes + first * row_bytes;
+    std::vector<unsigned char> padded;
+    if (n < crows) {  // the last chunk: HDF5 stores whole chunks
+      padded.assign(chunk_bytes, 0);
+      std::memcpy(padded.data(), raw, n * row_bytes);
+      raw = padded.data();
+    }
+    packed[static_cast<std::size_t>(c)] = shuffle_deflate(raw, chunk_bytes, elem, deflate);
+  }
+  for (std::size_t c = 0; c < chunks; ++c) {
+    if (packed[c].empty()) throw H5Failure("zlib: cannot deflate " + name);
+    hsize_t offset[2] = {static_cast<hsize_t>(c) * crows, 0};
+    check(H5Dwrite_chunk(set, H5P_DEFAULT, 0, offset, packed[c].size(), packed[c].data()), name);
+  }
 }
 
 void write_doubles(hid_t loc, const std::string& name, const std::vector<double>& v, std::size_t cols, int deflate = 0) {
-  write_array(loc, name, v.data(), v.size() / cols, cols, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, deflate);
+  write_array(loc, name, v.data(), v.size() / cols, cols, sizeof(double), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, deflate);
 }
 
 void write_ints(hid_t loc, const std::string& name, const std::vector<int>& v, int deflate = 0) {
-  write_array(loc, name, v.data(), v.size(), 1, H5T_STD_I32LE, H5T_NATIVE_INT, deflate);
+  write_array(loc, name, v.data(), v.size(), 1, sizeof(int), H5T_STD_I32LE, H5T_NATIVE_INT, deflate);
 }
 
 std::vector<double> numbers(const json& v) {
@@ -241,7 +291,7 @@ void write_file(hid_t file, const Result& result, const Spec& spec, const WriteO
   if (cells || (dim == 1 && n > 0)) {
     H5Id g(group(file, "mesh"), H5Gclose);
     if (cells)
-      write_array(g, "cells", result.cells.data(), result.cells.size() / per_cell, per_cell, H5T_STD_I64LE, H5T_NATIVE_LLONG, 0);
+      write_array(g, "cells", result.cells.data(), result.cells.size() / per_cell, per_cell, sizeof(long long), H5T_STD_I64LE, H5T_NATIVE_LLONG, 0);
     // XDMF has no one-coordinate geometry: 1D points are X_Y_Z with Y = Z = these zeros.
     if (dim == 1) write_doubles(g, "zeros", std::vector<double>(n, 0.0), 1);
   }

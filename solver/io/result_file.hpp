@@ -27,7 +27,8 @@
 //                          (int64) and load; datasets displacement (n x 3; 2D: u_z = 0), damage (n),
 //                          node_type (n: the run's typing, 0 FEM / 1 PD), node_type_scheme2 (n,
 //                          where scheme 2 ran), D2 (n: D^2(u), (90)); chunked + shuffle + deflate
-//                          (level 1); /nodes and /mesh are contiguous, uncompressed (speed)
+//                          (level 1; /nodes too, /mesh contiguous); the chunks are deflated on all
+//                          threads
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -50,7 +51,7 @@ Outcome<bool> write_result_file(const std::string& path, const Result& result, c
 /// The storage choices of write_result_file (its defaults; bench/bench_result_file.cpp measures others).
 struct WriteOptions {
   int snapshot_deflate = 1;  // /steps/*: chunked + shuffle + deflate at this level (0: contiguous)
-  int node_deflate = 0;      // /nodes/*: 0 contiguous, uncompressed (speed: docs/benchmarks.md)
+  int node_deflate = 1;      // /nodes/*: the same (0: contiguous, uncompressed)
 };
 Outcome<bool> write_result_file(const std::string& path, const Result& result, const Spec& spec, const WriteOptions& options);
 

@@ -40,5 +40,17 @@ PY
   then echo "FAIL $spec: result.h5 contents"; fail=$((fail+1)); continue; fi
   pass=$((pass+1))
 done < <(find "$root/jobs" -name '*.json' | sort)
+# ccmpd export: the CSV of a stored file (same header as before), and bad input exits 2.
+spec="$root/jobs/plate2d/case_II.json"
+if "$ccmpd" run -q "$spec" --out "$tmp/exp" >/dev/null && "$ccmpd" export "$tmp/exp/result.h5" --csv "$tmp/exp/csv" 2>/dev/null &&
+   [ "$(head -1 "$tmp/exp/csv/reactions.csv")" = "node,x,y,kind,F_x,F_y" ] &&
+   [ "$(head -1 "$tmp/exp/csv/out_of_balance.csv")" = "node,x,y,kind,B_x,B_y" ] &&
+   [ "$(wc -l < "$tmp/exp/csv/reactions.csv")" -eq 13290 ]; then pass=$((pass+1)); else echo "FAIL ccmpd export --csv"; fail=$((fail+1)); fi
+for bad in "$tmp/exp/result.json" "$tmp/exp/none.h5"; do
+  "$ccmpd" export "$bad" --csv "$tmp/exp/bad" 2>/dev/null; rc=$?
+  if [ "$rc" -ne 2 ] || [ -e "$tmp/exp/bad" ]; then echo "FAIL ccmpd export $bad: exit $rc (want 2, nothing written)"; fail=$((fail+1)); fi
+done
+"$ccmpd" export "$tmp/exp/result.h5" 2>/dev/null; rc=$?
+[ "$rc" -eq 2 ] || { echo "FAIL ccmpd export without --csv: exit $rc (want 2)"; fail=$((fail+1)); }
 echo "jobs: $pass passed, $fail failed"
 [ "$fail" -eq 0 ] && [ "$pass" -gt 0 ]

@@ -415,3 +415,64 @@ TEST(ResultFile, FailedWriteLeavesNothingBehind) {
   for (const auto& e : fs::directory_iterator(dir.path / "busy"))
     EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << "temporary left behind: " << e.path();
 }
+
+TEST(ResultFile, DeflatedChunksReadBackAcrossChunkBoundaries) {
+  // 150,001 nodes: three chunks of 65,536 rows, the last one partial (the writer deflates chunks
+  // itself and stores them with H5Dwrite_chunk; HDF5's filters must read them back bit for bit).
+  const std::size_t n = 150001;
+  Result r;
+  r.scene = "plate2d";
+  r.node_kind.resize(n);
+  r.coordinates.resize(2 * n);
+  r.reactions.resize(2 * n);
+  r.node_out_of_balance.assign(2 * n, 0.0);
+  FieldSnapshot s;
+  s.step = 3;
+  s.displacement.resize(2 * n);
+  s.damage.resize(n);
+  s.d2.resize(n);
+  for (std::size_t p = 0; p < n; ++p) {
+    r.node_kind[p] = (p * 7919) % 5 == 0 ? 1 : 0;
+    r.coordinates[2 * p] = 0.0234375 * static_cast<double>(p % 1025);
+    r.coordinates[2 * p + 1] = 0.0234375 * static_cast<double>(p / 1025);
+    r.reactions[2 * p] = std::sin(0.001 * static_cast<double>(p));
+    r.reactions[2 * p + 1] = -1.0 / (1.0 + static_cast<double>(p));
+    s.displacement[2 * p] = std::cos(static_cast<double>(p));
+    s.displacement[2 * p + 1] = 1e-300 * static_cast<double>(p);
+    s.damage[p] = p % 3 == 0 ? 0.5 : 0.0;
+    s.d2[p] = std::exp(-1e-4 * static_cast<double>(p));
+  }
+  r.node_out_of_balance[2 * (n - 1) + 1] = 2.5;
+  s.node_kind = r.node_kind;
+  s.node_kind_scheme2.assign(n, 1);
+  r.snapshots.push_back(s);
+  TempDir dir("chunks");
+  const std::string h5 = (dir.path / "result.h5").string();
+  ASSERT_TRUE(io::write_result_file(h5, r, plate_spec()));
+  auto eq = [&](const std::string& name, std::optional<int> step, const std::vector<double>& want) {
+    auto f = io::read_field(h5, name, step);
+    ASSERT_TRUE(f) << name;
+    ASSERT_EQ(f->data.size(), want.size()) << name;
+    for (std::size_t k = 0; k < want.size(); ++k) ASSERT_EQ(f->data[k], want[k]) << name << " [" << k << "]";
+  };
+  eq("coordinates", std::nullopt, r.coordinates);
+  eq("reactions", std::nullopt, r.reactions);
+  eq("out_of_balance", std::nullopt, r.node_out_of_balance);
+  eq("kind", std::nullopt, as_doubles(r.node_kind));
+  std::vector<double> u3(3 * n, 0.0);
+  for (std::size_t p = 0; p < n; ++p) {
+    u3[3 * p] = s.displacement[2 * p];
+    u3[3 * p + 1] = s.displacement[2 * p + 1];
+  }
+  eq("displacement", 3, u3);
+  eq("damage", 3, s.damage);
+  eq("D2", 3, s.d2);
+  eq("node_type_scheme2", 3, std::vector<double>(n, 1.0));
+  // And the same file without compression holds the same numbers.
+  const std::string plain = (dir.path / "plain.h5").string();
+  ASSERT_TRUE(io::write_result_file(plain, r, plate_spec(), io::WriteOptions{0, 0}));
+  EXPECT_GT(fs::file_size(plain), fs::file_size(h5));
+  auto a = io::read_field(plain, "reactions"), b = io::read_field(h5, "reactions");
+  ASSERT_TRUE(a && b);
+  EXPECT_EQ(a->data, b->data);
+}
