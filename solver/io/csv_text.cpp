@@ -11,10 +11,12 @@ namespace {
 // index at most 20. A row never exceeds this many characters per number plus the kind.
 constexpr std::size_t max_number_chars = 32;
 
-/// Appends into a buffer reserved for the worst case, so no check per character.
+/// Builds each row in a small stack buffer and appends it to one string reserved for the worst
+/// case: reserving touches no memory (fresh pages cost ~4.6 s/GiB on the benchmark VM), only the
+/// bytes actually written are touched, and no append reallocates.
 class Writer {
  public:
-  explicit Writer(std::size_t capacity) { buf_.resize(capacity); p_ = buf_.data(); }
+  explicit Writer(std::size_t capacity) { out_.reserve(capacity); }
   void text(const char* s) {
     const std::size_t k = std::strlen(s);
     std::memcpy(p_, s, k);
@@ -23,14 +25,18 @@ class Writer {
   void ch(char c) { *p_++ = c; }
   void number(double v) { p_ = std::to_chars(p_, p_ + max_number_chars, v).ptr; }
   void index(std::size_t i) { p_ = std::to_chars(p_, p_ + max_number_chars, i).ptr; }
-  std::string take() {
-    buf_.resize(static_cast<std::size_t>(p_ - buf_.data()));
-    return std::move(buf_);
+  /// Ends a row (or the header): moves it from the row buffer into the text.
+  void end_row() {
+    *p_++ = '\n';
+    out_.append(row_, static_cast<std::size_t>(p_ - row_));
+    p_ = row_;
   }
+  std::string take() { return std::move(out_); }
 
  private:
-  std::string buf_;
-  char* p_ = nullptr;
+  std::string out_;
+  char row_[(2 * 3 + 2) * (max_number_chars + 1) + 16];  // index, 3 coordinates, kind, 3 values
+  char* p_ = row_;
 };
 
 const char* const axes[] = {"x", "y", "z"};
@@ -50,7 +56,7 @@ void header(Writer& w, int dim, const char* value_prefix) {
       w.text(axes[k]);
     }
   }
-  w.ch('\n');
+  w.end_row();
 }
 
 void row(Writer& w, std::size_t i, std::size_t d, const double* x, int kind, const double* v) {
@@ -58,7 +64,7 @@ void row(Writer& w, std::size_t i, std::size_t d, const double* x, int kind, con
   for (std::size_t k = 0; k < d; ++k) { w.ch(','); w.number(x[k]); }
   w.text(kind == 1 ? ",PD" : ",FEM");
   for (std::size_t k = 0; k < d; ++k) { w.ch(','); w.number(v[k]); }
-  w.ch('\n');
+  w.end_row();
 }
 
 }  // namespace

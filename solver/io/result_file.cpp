@@ -101,17 +101,19 @@ void attr_int(hid_t loc, const std::string& name, std::int64_t v) {
 
 /// One chunk as HDF5's shuffle + deflate filters store it: the chunk's bytes transposed by byte
 /// position (H5Z shuffle: byte j of element i goes to j * count + i), then zlib's compress2 (H5Z
-/// deflate). `raw` is a whole chunk (the last one padded with zeros).
-std::vector<unsigned char> shuffle_deflate(const unsigned char* raw, std::size_t bytes, std::size_t elem, int level) {
+/// deflate). `raw` is a whole chunk (the last one padded with zeros); `shuffled` and `scratch` are
+/// the calling thread's buffers, reused from chunk to chunk (fresh pages are slow to touch).
+bool shuffle_deflate(const unsigned char* raw, std::size_t bytes, std::size_t elem, int level, std::vector<unsigned char>& shuffled,
+                     std::vector<unsigned char>& scratch, std::vector<unsigned char>& out) {
   const std::size_t count = bytes / elem;
-  std::vector<unsigned char> shuffled(bytes);
+  shuffled.resize(bytes);
   for (std::size_t i = 0; i < count; ++i)
     for (std::size_t j = 0; j < elem; ++j) shuffled[j * count + i] = raw[i * elem + j];
   uLongf len = compressBound(static_cast<uLong>(bytes));
-  std::vector<unsigned char> out(len);
-  if (compress2(out.data(), &len, shuffled.data(), static_cast<uLong>(bytes), level) != Z_OK) return {};
-  out.resize(len);
-  return out;
+  scratch.resize(len);
+  if (compress2(scratch.data(), &len, shuffled.data(), static_cast<uLong>(bytes), level) != Z_OK) return false;
+  out.assign(scratch.begin(), scratch.begin() + static_cast<std::ptrdiff_t>(len));
+  return true;
 }
 
 /// rows x cols values of `elem` bytes (rank 1 when cols == 1); deflate > 0: chunked, shuffled and
@@ -145,21 +147,26 @@ void write_array(hid_t loc, const std::string& name, const void* data, hsize_t r
   const std::size_t row_bytes = static_cast<std::size_t>(cols) * elem, chunk_bytes = static_cast<std::size_t>(crows) * row_bytes;
   const auto* bytes = static_cast<const unsigned char*>(data);
   std::vector<std::vector<unsigned char>> packed(chunks);
-#pragma omp parallel for schedule(dynamic, 1)
-  for (long long c = 0; c < static_cast<long long>(chunks); ++c) {
-    const std::size_t first = static_cast<std::size_t>(c) * static_cast<std::size_t>(crows);
-    const std::size_t n = std::min(static_cast<std::size_t>(crows), static_cast<std::size_t>(rows) - first);
-    const unsigned char* raw = bytes + first * row_bytes;
-    std::vector<unsigned char> padded;
-    if (n < crows) {  // the last chunk: HDF5 stores whole chunks
-      padded.assign(chunk_bytes, 0);
-      std::memcpy(padded.data(), raw, n * row_bytes);
-      raw = padded.data();
+  std::vector<char> ok(chunks, 0);
+#pragma omp parallel
+  {
+    std::vector<unsigned char> padded, shuffled, scratch;
+#pragma omp for schedule(dynamic, 1)
+    for (long long c = 0; c < static_cast<long long>(chunks); ++c) {
+      const auto k = static_cast<std::size_t>(c);
+      const std::size_t first = k * static_cast<std::size_t>(crows);
+      const std::size_t n = std::min(static_cast<std::size_t>(crows), static_cast<std::size_t>(rows) - first);
+      const unsigned char* raw = bytes + first * row_bytes;
+      if (n < crows) {  // the last chunk: HDF5 stores whole chunks
+        padded.assign(chunk_bytes, 0);
+        std::memcpy(padded.data(), raw, n * row_bytes);
+        raw = padded.data();
+      }
+      ok[k] = shuffle_deflate(raw, chunk_bytes, elem, deflate, shuffled, scratch, packed[k]) ? 1 : 0;
     }
-    packed[static_cast<std::size_t>(c)] = shuffle_deflate(raw, chunk_bytes, elem, deflate);
   }
   for (std::size_t c = 0; c < chunks; ++c) {
-    if (packed[c].empty()) throw H5Failure("zlib: cannot deflate " + name);
+    if (!ok[c]) throw H5Failure("zlib: cannot deflate " + name);
     hsize_t offset[2] = {static_cast<hsize_t>(c) * crows, 0};
     check(H5Dwrite_chunk(set, H5P_DEFAULT, 0, offset, packed[c].size(), packed[c].data()), name);
   }

@@ -138,14 +138,15 @@ std::vector<double> apply_stiffness_reference(const Model& model, const std::vec
 std::array<double, 2> abs_product_sum(const Model& model, const std::vector<double>& u) {
   // The same terms as the row visitor emits (each bond block |k u_q| and the diagonal block of a PD
   // row, the 16 element blocks of a FEM row), summed per row. PD rows in the bulk take the family
-  // as linear offsets (no bounds checks): on table 9's largest case this was a quarter of the run
-  // through the visitor on one thread.
+  // as pairs (+xi, -xi), which share their block: |k u_{p+o}| + |k u_{p-o}| = |k| (|u_{p+o}| +
+  // |u_{p-o}|) (equal up to rounding, which an estimate of the rounding floor may change). Through
+  // the visitor on one thread this was a quarter of table 9's largest run.
   const auto nx = static_cast<long>(model.nx()), ny = static_cast<long>(model.ny());
-  struct Full { long off; double kxx, kxy, kyy; };
-  std::vector<Full> family;
+  struct Half { long off; double kxx, kxy, kyy; };  // |k| of the pair
+  std::vector<Half> family;
   double dxx = 0, dxy = 0, dyy = 0;
   for (const Bond& b : model.bonds) {
-    family.push_back({b.dj * nx + b.di, b.kxx, b.kxy, b.kyy});
+    if (b.dj > 0 || (b.dj == 0 && b.di > 0)) family.push_back({b.dj * nx + b.di, std::fabs(b.kxx), std::fabs(b.kxy), std::fabs(b.kyy)});
     dxx += b.kxx; dxy += b.kxy; dyy += b.kyy;
   }
   const int reach = stencil_reach(model);
@@ -157,10 +158,12 @@ std::array<double, 2> abs_product_sum(const Model& model, const std::vector<doub
       const long p = j * nx + i;
       double sx = 0, sy = 0;
       if (pd_term_enters_row(model.kind[static_cast<std::size_t>(p)]) && family_inside(model, i, j, reach)) {
-        for (const Full& b : family) {
-          const double* uq = U + 2 * (p + b.off);
-          sx += std::fabs(b.kxx * uq[0]) + std::fabs(b.kxy * uq[1]);
-          sy += std::fabs(b.kxy * uq[0]) + std::fabs(b.kyy * uq[1]);
+        for (const Half& b : family) {
+          const double* up = U + 2 * (p + b.off);
+          const double* um = U + 2 * (p - b.off);
+          const double ax_ = std::fabs(up[0]) + std::fabs(um[0]), ay_ = std::fabs(up[1]) + std::fabs(um[1]);
+          sx += b.kxx * ax_ + b.kxy * ay_;
+          sy += b.kxy * ax_ + b.kyy * ay_;
         }
         sx += std::fabs(dxx * U[2 * p]) + std::fabs(dxy * U[2 * p + 1]);
         sy += std::fabs(dxy * U[2 * p]) + std::fabs(dyy * U[2 * p + 1]);
