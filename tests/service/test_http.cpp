@@ -704,7 +704,7 @@ TEST(Http, FieldErrorsNameWhatTheyRefuse) {
     EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json") << url;
     const json p = body_of(r);
     EXPECT_NE(p.value("detail", "").find(needle), std::string::npos) << url << " -> " << p.dump();
-    if (!pointer.empty()) EXPECT_EQ(p.value("pointer", ""), pointer) << url;
+    if (!pointer.empty()) { EXPECT_EQ(p.value("pointer", ""), pointer) << url; }
   };
   check("/v1/jobs/j999/fields", 404, "no job j999");
   check("/v1/jobs/j999/fields/damage?step=0", 404, "no job j999");
