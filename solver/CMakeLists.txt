@@ -3,7 +3,7 @@
 #
 #   scenes    bar1d, plate2d, three_point_bending, brokenshire; the scene table; run()
 #   fracture  the sequentially linear crack driver, its unit-load operator and solver backends
-#   io        HDF5/XDMF run files
+#   io        the result file (HDF5 + XDMF sidecar) and its CSV exports
 #   models    2D and 3D state-based PD coupled to FEM (K, rows, reactions from the laws), PDDO
 #   spec      the spec parser (JSON Schema + semantic rules, scenes through a registry), Result
 #   linalg    UMFPACK LU, Woodbury row updates, constraints, block rows
@@ -39,9 +39,10 @@ add_library(ccmpd_spec STATIC spec/spec.cpp spec/result.cpp spec/resources.cpp)
 target_include_directories(ccmpd_spec PUBLIC ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_spec PUBLIC ccmpd_core PRIVATE OpenSSL::Crypto)
 
-add_library(ccmpd_io STATIC io/hdf5_output.cpp)
+add_library(ccmpd_io STATIC io/result_file.cpp io/csv_text.cpp)
 target_include_directories(ccmpd_io PRIVATE ${HDF5_INCLUDE_DIRS})
-target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES})
+find_package(ZLIB REQUIRED)  # the result file's chunks are deflated on all threads (io/result_file.cpp)
+target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES} ZLIB::ZLIB)
 
 # PETSc 3.18 (Debian petsc-dev: OpenMPI, hypre, MUMPS, 32-bit indices) for solver.type "petsc".
 # Only petsc_backend.cpp sees PETSc and MPI; the rest of the engine sees system_solver.hpp.
@@ -62,7 +63,7 @@ add_library(ccmpd_scenes STATIC
 target_link_libraries(ccmpd_scenes PUBLIC ccmpd_fracture ccmpd_models ccmpd_spec)
 
 if(OpenMP_CXX_FOUND)
-  foreach(lib ccmpd_linalg ccmpd_models ccmpd_scenes)
+  foreach(lib ccmpd_linalg ccmpd_models ccmpd_scenes ccmpd_io)
     target_link_libraries(${lib} PUBLIC OpenMP::OpenMP_CXX)
   endforeach()
 endif()
