@@ -293,7 +293,7 @@
     const head = h('section', {id: 'job-head'}, h('h2', {}, `Job ${id}`));
     const body = h('section', {id: 'job-body'});
     $view.replaceChildren(head, body);
-    let spec = null, nodes = null, history = null, last = '';
+    let spec = null, nodes = null, history = null, fields = null, last = '';
     return poller(async () => {
       const job = await api(`/v1/jobs/${id}`);
       if (!spec) spec = (await api(`/v1/jobs/${id}/spec`)).spec;
@@ -301,17 +301,35 @@
       if (job.status === 'succeeded') {
         if (!history) history = (await api(`/v1/jobs/${id}/history`)).history || [];
         if (!nodes) { try { nodes = await api(`/v1/jobs/${id}/nodes`); } catch (e) { nodes = {coordinates: []}; } }
+        // The stored snapshot fields (issue 15): one card per job view, kept across redraws.
+        if (!fields && window.Fields) fields = window.Fields.card(job.id, history.length ? history : (job.result && job.result.history) || []);
       }
       const key = JSON.stringify([job, !!spec, !!nodes, !!history]);
       if (key !== last) {
         last = key;
-        renderJob(head, body, job, spec, nodes, history);
+        renderJob(head, body, job, spec, nodes, history, fields);
       }
       return final;
     }, (final) => (final ? 0 : 1000));
   }
 
-  function renderJob(head, body, job, spec, nodes, history) {
+  // Per-scheme out-of-balance of crack runs (item 5 of issue 15): the summary's e_r of (89)/(91) for
+  // the scheme 1 and scheme 2 typings, e.g. e_r.scheme1 / e_r_max.scheme2 (whatever keys name a scheme).
+  function schemeRows(job) {
+    const out = [];
+    const add = (k, v) => { if (typeof v === 'number' || Array.isArray(v)) out.push([k, vec(v)]); };
+    const walk = (obj, prefix) => {
+      for (const [k, v] of Object.entries(obj || {})) {
+        const key = prefix ? `${prefix}.${k}` : k;
+        if (v && typeof v === 'object' && !Array.isArray(v)) walk(v, key);
+        else if (/scheme/.test(key) && /e_r/.test(key)) add(key, v);
+      }
+    };
+    walk(job.summary || {}, '');
+    return out;
+  }
+
+  function renderJob(head, body, job, spec, nodes, history, fields) {
     put(head,
       h('h2', {}, `Job ${job.id} `, badge(job.status), h('span', {class: 'muted'}, ` ${job.scene || ''}`)),
       job.status === 'running' || job.status === 'queued' ? progressBar(job.progress, job.stage || job.status) : null,
@@ -334,6 +352,7 @@
       if (r.F_analytical !== undefined) rows.push(['F_analytical', vec(r.F_analytical)]);
       if (r.gamma !== undefined) rows.push(['gamma', vec(r.gamma)]);
       if (r.horizon !== undefined) rows.push(['horizon', fmt(r.horizon)]);
+      for (const row of schemeRows(job)) rows.push(row);
       if (job.run) rows.push(['wall s / cpu s / peak MB', `${fmt(job.run.wall_s)} / ${fmt(job.run.cpu_s)} / ${fmt(job.run.max_rss_kb / 1024)}`]);
       if (r.timings) rows.push(['timings', Object.entries(r.timings).map(([k, v]) => `${k} ${fmt(v)}`).join(', ')]);
       parts.push(h('div', {class: 'card'}, h('h3', {}, 'Result'), h('table', {class: 'kv', id: 'result-table'},
@@ -342,6 +361,7 @@
       const hp = h('div', {class: 'card plots'});
       if (historyPlot(hp, [{label: '', history: history || r.history || []}], 'plot-job-history')) parts.push(hp);
     }
+    if (fields) parts.push(fields);
     parts.push(h('div', {class: 'card'}, h('h3', {}, 'Resolved spec'), h('pre', {class: 'json', id: 'job-spec'}, JSON.stringify(spec, null, 2))));
     if (r) parts.push(h('details', {class: 'card'}, h('summary', {}, 'Full result document'), h('pre', {class: 'json'}, JSON.stringify(r, null, 2))));
     put(body, parts);
