@@ -14,8 +14,9 @@ const SRC = process.env.SOURCE_DIR;
 const STUDY = process.env.STUDY;
 const PLATE = process.env.PLATE_JOB;
 const CRACK = process.env.CRACK_JOB;
+const BROKEN = process.env.BROKEN_JOB;  // a tiny brokenshire run (3D) with snapshots
 const SHOTS = process.env.SCREENSHOTS || os.tmpdir();
-assert.ok(BASE && SRC && STUDY && PLATE && CRACK, 'run through tests/web/run.sh');
+assert.ok(BASE && SRC && STUDY && PLATE && CRACK && BROKEN, 'run through tests/web/run.sh');
 
 const api = async (p, opts) => {
   const r = await fetch(BASE + p, opts);
@@ -186,6 +187,162 @@ describe('ccmpd dashboard', () => {
     }
     await page.screenshot({path: path.join(SHOTS, 'job-crack.png'), fullPage: true});
     await page.unroute(`${BASE}/v1/jobs/${id}**`, stub);
+  });
+
+  // ---------- field views (issue 15) ----------
+  // Whether this build embeds plotly.js (web-static/vendor, from npm); without it the job view must
+  // say so instead of drawing maps (checked below either way).
+  const plotlyBuiltIn = async () => (await fetch(`${BASE}/vendor/plotly.min.js`)).status === 200;
+  const field = async (job, name, step, extra) => {
+    const q = new URLSearchParams(Object.assign(step === null ? {} : {step: String(step)}, extra || {}));
+    const r = await api(`/v1/jobs/${job}/fields/${name}?${q}`);
+    assert.equal(r.status, 200, `${name} step ${step}: ${JSON.stringify(r.body).slice(0, 200)}`);
+    return r.body;
+  };
+  // The non-empty cells plotly computed for a heatmap (its calcdata), i.e. what it drew.
+  const drawnCells = (sel) => page.locator(sel).evaluate((gd) => {
+    const z = gd.calcdata[0][0].z;
+    let n = 0;
+    for (const row of z) for (const v of row) if (v !== null && v !== undefined && Number.isFinite(v)) n++;
+    return n;
+  });
+  const MAX_POINTS_2D = 250000;  // web-static/fields.js
+
+  it('the embedded plotly.js is the one npm installed', async () => {
+    const lib = path.join(SRC, 'web-static/vendor/node_modules/plotly.js-dist-min/plotly.min.js');
+    const r = await fetch(`${BASE}/vendor/plotly.min.js`);
+    if (!fs.existsSync(lib)) { assert.equal(r.status, 404); return; }
+    assert.equal(r.status, 200);
+    assert.ok(r.headers.get('content-type').startsWith('text/javascript'));
+    assert.ok(Buffer.from(await r.arrayBuffer()).equals(fs.readFileSync(lib)), 'served bytes equal node_modules');
+  });
+
+  it('crack run: maps of damage, node type and log10 D2 with the right number of cells, and the step slider', async (t) => {
+    const {body: idx} = await api(`/v1/jobs/${CRACK}/fields`);
+    assert.equal(idx.dim, 2);
+    const spec = JSON.parse(fs.readFileSync(path.join(SRC, 'tests/web/specs/crack_small.json'), 'utf8'));
+    const steps = idx.steps.map((s) => s.step);
+    for (const s of spec.snapshots.steps) assert.ok(steps.includes(s), `snapshot step ${s} stored: ${steps}`);
+    assert.ok(steps.length >= 2);
+    await page.goto(`${BASE}/#/job/${CRACK}`);
+    if (!(await plotlyBuiltIn())) {
+      await page.locator('#fields-nolib').waitFor();
+      t.skip('this build has no plotly.js (web-static/vendor not installed)');
+      return;
+    }
+    const last = steps[steps.length - 1], first = steps[0];
+    await page.locator(`#field-maps[data-step="${last}"]`).waitFor({timeout: 30000});
+    assert.equal(await page.locator('#field-step-label').getAttribute('data-step'), String(last));
+    // One drawn cell per node the endpoint serves for that step (all of them, or the decimated set).
+    const dmg = await field(CRACK, 'damage', last, {max_points: MAX_POINTS_2D});
+    const rows = dmg.shape[0];
+    assert.equal(rows, Array.isArray(dmg.nodes) ? dmg.nodes.length : idx.nodes);
+    for (const id of ['field-damage', 'field-node-type']) {
+      assert.equal(await page.locator(`#${id}`).getAttribute('data-points'), String(rows), id);
+      assert.equal(await drawnCells(`#${id}`), rows, `${id}: plotly's cells`);
+    }
+    const d2 = await field(CRACK, 'D2', last, {max_points: MAX_POINTS_2D});
+    const positive = d2.data.filter((v) => v > 0).length;
+    assert.ok(positive > 0);
+    assert.equal(await page.locator('#field-D2').getAttribute('data-points'), String(positive));
+    assert.equal(await drawnCells('#field-D2'), positive);
+    // Both typings: the PD nodes of scheme 1 and of scheme 2 as the endpoint has them.
+    const t1 = await field(CRACK, 'node_type', last, {max_points: MAX_POINTS_2D});
+    assert.equal(await page.locator('#field-node-type').getAttribute('data-pd'), String(t1.data.filter((v) => v > 0.5).length));
+    if (idx.steps.find((s) => s.step === last).fields.includes('node_type_scheme2')) {
+      const t2 = await field(CRACK, 'node_type_scheme2', last, {max_points: MAX_POINTS_2D});
+      assert.equal(await page.locator('#field-node-type').getAttribute('data-pd-scheme2'), String(t2.data.filter((v) => v > 0.5).length));
+    }
+    await page.locator('#field-damage').screenshot({path: path.join(SHOTS, 'field-damage.png')});
+    await page.locator('#field-node-type').screenshot({path: path.join(SHOTS, 'field-node-type.png')});
+    await page.locator('#field-D2').screenshot({path: path.join(SHOTS, 'field-D2.png')});
+
+    // The slider: to the first stored step; the label, the fetched fields and the maps follow.
+    const fetched = [];
+    const onRequest = (r) => { if (r.url().includes(`/v1/jobs/${CRACK}/fields/`)) fetched.push(new URL(r.url())); };
+    page.on('request', onRequest);
+    const zBefore = await page.locator('#field-node-type').evaluate((gd) => JSON.stringify(gd.data[0].z));
+    await page.locator('#field-step').fill('0');
+    assert.equal(await page.locator('#field-step-label').getAttribute('data-step'), String(first));
+    assert.ok((await page.locator('#field-step-label').textContent()).startsWith(`step ${first} `));
+    await page.locator(`#field-maps[data-step="${first}"]`).waitFor({timeout: 30000});
+    page.off('request', onRequest);
+    for (const name of ['damage', 'node_type', 'D2'])
+      assert.ok(fetched.some((u) => u.pathname.endsWith(`/fields/${name}`) && u.searchParams.get('step') === String(first)), `${name} of step ${first} fetched`);
+    const dmg0 = await field(CRACK, 'damage', first, {max_points: MAX_POINTS_2D});
+    assert.equal(await page.locator('#field-damage').getAttribute('data-points'), String(dmg0.shape[0]));
+    const t10 = await field(CRACK, 'node_type', first, {max_points: MAX_POINTS_2D});
+    const zAfter = await page.locator('#field-node-type').evaluate((gd) => JSON.stringify(gd.data[0].z));
+    if (JSON.stringify(t10.data) !== JSON.stringify(t1.data)) assert.notEqual(zAfter, zBefore, 'the node-type map changed with the step');
+    // The crack tip path drawn on the damage map holds the steps up to the shown one.
+    const tipSteps = (await api(`/v1/jobs/${CRACK}/history`)).body.history.filter((s) => Array.isArray(s.crack_tip) && s.step <= first).length;
+    assert.equal(await page.locator('#field-damage').evaluate((gd) => (gd.data[1] ? gd.data[1].x.length : 0)), tipSteps);
+    await page.locator('#field-step').fill(String(steps.length - 1));
+    await page.locator(`#field-maps[data-step="${last}"]`).waitFor({timeout: 30000});
+    await page.locator('#fields').screenshot({path: path.join(SHOTS, 'fields-2d.png')});
+  });
+
+  it('crack run: load-displacement curve, crack tip path and the per-scheme e_r of the summary', async () => {
+    const {body: job} = await api(`/v1/jobs/${CRACK}`);
+    const {body: hist} = await api(`/v1/jobs/${CRACK}/history`);
+    await page.goto(`${BASE}/#/job/${CRACK}`);
+    await page.locator('#plot-load-displacement svg').waitFor();
+    const ld = hist.history.filter((s) => typeof s.u_C === 'number' && typeof s.F_C === 'number').length;
+    assert.equal(ld, hist.history.length);
+    assert.equal(await page.locator('#plot-load-displacement g.series[data-name="F_C"] circle.pt').count(), ld);
+    const tips = hist.history.filter((s) => Array.isArray(s.crack_tip)).length;
+    assert.ok(tips > 0);
+    assert.equal(await page.locator('#plot-crack-tip g.series[data-name="crack tip"] circle.pt').count(), tips);
+    // The summary's e_r per scheme (e_r of (89)/(91) for the scheme 1 and scheme 2 typings).
+    const flat = {};
+    const walk = (o, pre) => { for (const [k, v] of Object.entries(o || {})) { const key = pre ? `${pre}.${k}` : k; if (v && typeof v === 'object' && !Array.isArray(v)) walk(v, key); else flat[key] = v; } };
+    walk(job.summary, '');
+    const schemeKeys = Object.keys(flat).filter((k) => /scheme/.test(k) && /e_r/.test(k) && typeof flat[k] === 'number');
+    assert.ok(schemeKeys.length >= 2, `per-scheme e_r in the summary: ${Object.keys(flat)}`);
+    for (const k of schemeKeys) await page.locator(`#result-table tr[data-key="${k}"]`).waitFor();
+  });
+
+  it('brokenshire run: the crack surface in 3D and sections', async (t) => {
+    const {body: job} = await api(`/v1/jobs/${BROKEN}`);
+    assert.equal(job.status, 'succeeded', job.error);
+    const {body: idx} = await api(`/v1/jobs/${BROKEN}/fields`);
+    assert.equal(idx.dim, 3);
+    assert.ok(idx.steps.length >= 1);
+    await page.goto(`${BASE}/#/job/${BROKEN}`);
+    if (!(await plotlyBuiltIn())) { await page.locator('#fields-nolib').waitFor(); t.skip('no plotly.js in this build'); return; }
+    const last = idx.steps[idx.steps.length - 1].step;
+    await page.locator(`#field-maps[data-step="${last}"]`).waitFor({timeout: 60000});
+    const dmg = await field(BROKEN, 'damage', last, {});
+    const threshold = Number(await page.locator('#field-threshold').inputValue());
+    const above = dmg.data.filter((v) => v > threshold).length;
+    assert.ok(above > 0, 'the tiny run has damaged nodes');
+    assert.equal(await page.locator('#field-3d').getAttribute('data-points'), String(above));
+    assert.equal(await page.locator('#field-3d').evaluate((gd) => gd.data[0].x.length), above);
+    // A section: one cell per node of the plane.
+    const coords = await field(BROKEN, 'coordinates', null, {});
+    const axis = await page.locator('#section-axis').inputValue();
+    const a = ['x', 'y', 'z'].indexOf(axis);
+    const planes = [...new Set(Array.from({length: coords.shape[0]}, (_, r) => coords.data[r * 3 + a]))].sort((p, q) => p - q);
+    const plane = planes[Number(await page.locator('#section-pos').inputValue())];
+    const inPlane = Array.from({length: coords.shape[0]}, (_, r) => coords.data[r * 3 + a]).filter((v) => v === plane).length;
+    assert.equal(await page.locator('#field-damage').getAttribute('data-points'), String(inPlane));
+    assert.equal(await drawnCells('#field-damage'), inPlane);
+    await page.locator('#field-3d').screenshot({path: path.join(SHOTS, 'field-3d.png')});
+    await page.locator('#fields').screenshot({path: path.join(SHOTS, 'fields-3d.png')});
+  });
+
+  it('without plotly.js the field view says so and the rest of the job view still draws', async () => {
+    const block = (route) => route.fulfill({status: 404, contentType: 'application/problem+json', body: '{"status":404}'});
+    await page.route(`${BASE}/vendor/plotly.min.js`, block);
+    await page.goto(`${BASE}/#/job/${CRACK}`);
+    await page.reload();
+    await page.locator('#fields-nolib').waitFor();
+    assert.ok((await page.locator('#fields-nolib').textContent()).includes('plotly.js'));
+    assert.equal(await page.locator('#field-maps').count(), 0);
+    await page.locator('#plot-load-displacement svg').waitFor();
+    await page.locator('#plot-job-history svg').waitFor();
+    await page.locator('#fields').screenshot({path: path.join(SHOTS, 'fields-nolib.png')});
+    await page.unroute(`${BASE}/vendor/plotly.min.js`, block);
   });
 
   it('a job submitted through the form runs to completion and shows up', async () => {

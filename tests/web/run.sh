@@ -46,7 +46,8 @@ post() {  # post URL FILE -> prints the new id
 study=$(post /v1/studies "$src/jobs/studies/table3.json")
 plate=$(post /v1/jobs "$src/jobs/plate2d/case_I.json")
 crack=$(post /v1/jobs "$here/specs/crack_small.json")
-echo "web: study $study, plate2d job $plate, crack job $crack"
+broken=$(post /v1/jobs "$src/tests/specs/brokenshire_tiny.json")
+echo "web: study $study, plate2d job $plate, crack job $crack, brokenshire job $broken"
 wait_final() {  # wait_final PATH KEY: until the document's status is final or done is true
   for _ in $(seq 1 600); do
     if curl -sS "$base$1" | python3 -c '
@@ -60,17 +61,22 @@ sys.exit(0 if d.get("done") is True or d.get("status") in ("succeeded", "failed"
 wait_final "/v1/studies/$study"
 wait_final "/v1/jobs/$plate"
 wait_final "/v1/jobs/$crack"
+wait_final "/v1/jobs/$broken"
 
 # The same crack run straight from the engine (ccmpd run): its per-step history feeds the history-plot
 # check while the service cannot run three_point_bending specs (see docs/dashboard.md).
 "$bin" run "$here/specs/crack_small.json" >"$tmp/crack_result.json" 2>"$tmp/crack_run.log" || { cat "$tmp/crack_run.log"; exit 1; }
 
 status=0
-CRACK_RESULT="$tmp/crack_result.json" BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" SCREENSHOTS="$shots" \
+CRACK_RESULT="$tmp/crack_result.json" BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" BROKEN_JOB="$broken" SCREENSHOTS="$shots" \
   CHROMIUM="$chromium_bin" node "$here/dashboard.test.mjs" || status=$?
 if [ "$status" -eq 0 ] && [ "${CCMPD_UPDATE_SCREENSHOT:-0}" = "1" ]; then
   cp "$shots/study.png" "$src/docs/dashboard.png"
   echo "web: wrote $src/docs/dashboard.png"
+  # The field views (issue 15), where this build has plotly.js.
+  for f in field-damage field-node-type field-D2 field-3d fields-2d fields-3d fields-nolib; do
+    if [ -f "$shots/$f.png" ]; then cp "$shots/$f.png" "$src/docs/dashboard-$f.png"; echo "web: wrote $src/docs/dashboard-$f.png"; fi
+  done
 fi
 [ "$status" -eq 0 ] || { echo "--- server log"; tail -n 40 "$tmp/server.log"; }
 exit "$status"
