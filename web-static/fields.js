@@ -63,6 +63,21 @@
     return {shape: f.shape || [f.data.length], data: f.data, nodes: Array.isArray(f.nodes) ? f.nodes : null};
   }
 
+  // plotly.js (≈ 4.8 MB) is loaded only when a job view has fields to draw, once per page.
+  let plotlyLoading = null;
+  function loadPlotly() {
+    if (window.Plotly && typeof window.Plotly.react === 'function') return Promise.resolve(true);
+    if (!plotlyLoading)
+      plotlyLoading = new Promise((resolve) => {
+        const s = document.createElement('script');
+        s.src = 'vendor/plotly.min.js';
+        s.onload = () => resolve(!!(window.Plotly && typeof window.Plotly.react === 'function'));
+        s.onerror = () => { plotlyLoading = null; s.remove(); resolve(false); };
+        document.head.appendChild(s);
+      });
+    return plotlyLoading;
+  }
+
   const rows = (f) => f.shape[0];
   const cols = (f) => (f.shape.length > 1 ? f.shape[1] : 1);
 
@@ -200,14 +215,20 @@
     try {
       idx = await getJSON(`/v1/jobs/${jobId}/fields`);
     } catch (e) {
-      if (e.status === 404) { root.remove(); return; }  // a result without stored fields (older files)
-      throw e;
+      if (e.status !== 404) throw e;
+      // A result without stored fields (a file written before issue 15): the history plots only.
+      const curves = h('div', {class: 'plots', id: 'field-curves'});
+      const ld = loadDisplacementPlot(curves, history, null), tip = crackTipPlot(curves, history, Infinity);
+      if (!ld && !tip) { root.remove(); return; }
+      status.replaceChildren(h('span', {id: 'fields-none'}, `no stored fields (${e.message}); from the history:`));
+      root.appendChild(curves);
+      return;
     }
     const steps = (idx.steps || []).slice().sort((a, b) => a.step - b.step);
     root.dataset.dim = String(idx.dim);
     root.dataset.nodes = String(idx.nodes);
     root.dataset.steps = String(steps.length);
-    const haveLib = typeof window.Plotly === 'object' && typeof window.Plotly.react === 'function';
+    const haveLib = steps.length ? await loadPlotly() : false;
     const slider = h('input', {type: 'range', id: 'field-step', min: 0, max: Math.max(0, steps.length - 1), step: 1, value: Math.max(0, steps.length - 1)});
     const label = h('span', {id: 'field-step-label', class: 'mono'});
     const threshold = h('input', {type: 'number', id: 'field-threshold', min: 0, max: 1, step: 0.05, value: 0.5, class: 'mono'});
@@ -231,7 +252,7 @@
     } else {
       root.appendChild(controls);
     }
-    if (!haveLib) {
+    if (steps.length && !haveLib) {
       root.appendChild(h('div', {class: 'notice', id: 'fields-nolib'},
         'The field maps need plotly.js (served as vendor/plotly.min.js), which this build of ccmpd does not include. ',
         'Install it with `npm ci` in web-static/vendor (configuring with npm on the PATH does it), then rebuild; ',
