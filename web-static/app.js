@@ -141,7 +141,7 @@
         h('td', {}, j.scene),
         h('td', {}, badge(j.status)),
         h('td', {}, j.status === 'running' ? progressBar(j.progress, j.stage) : ''),
-        h('td', {class: 'num'}, j.summary && j.summary.e_r ? vec(j.summary.e_r) : ''),
+        h('td', {class: 'num', title: schemeEntries(j.summary).length ? 'e_r per typing (scheme 1, scheme 2), last step' : null}, jobErText(j)),
         h('td', {class: 'num'}, j.run ? fmt(j.run.wall_s) : ''),
         h('td', {class: 'small'}, when(j.created_at))))));
   }
@@ -313,20 +313,28 @@
     }, (final) => (final ? 0 : 1000));
   }
 
-  // Per-scheme out-of-balance of crack runs (item 5 of issue 15): the summary's e_r of (89)/(91) for
-  // the scheme 1 and scheme 2 typings, e.g. e_r.scheme1 / e_r_max.scheme2 (whatever keys name a scheme).
+  // Per-scheme out-of-balance of crack runs (item 5 of issue 15): the summary's e_r_schemes, the e_r
+  // of (89)/(91) for the scheme 1 and scheme 2 typings, last and largest over the steps, in place of
+  // the per-component e_r (whose x component is degenerate: one pinned x dof gives e_r_x = 1).
+  function schemeEntries(summary) {
+    const e = summary && summary.e_r_schemes;
+    if (!e || typeof e !== 'object') return [];
+    return Object.entries(e).filter(([, v]) => v && typeof v === 'object');
+  }
+
+  function schemeText(v) {
+    return `last ${fmt(v.last)}${v.last_step !== undefined ? ` (step ${v.last_step})` : ''} · max ${fmt(v.max)}` +
+      (v.max_step !== undefined ? ` (step ${v.max_step})` : '');
+  }
+
   function schemeRows(job) {
-    const out = [];
-    const add = (k, v) => { if (typeof v === 'number' || Array.isArray(v)) out.push([k, vec(v)]); };
-    const walk = (obj, prefix) => {
-      for (const [k, v] of Object.entries(obj || {})) {
-        const key = prefix ? `${prefix}.${k}` : k;
-        if (v && typeof v === 'object' && !Array.isArray(v)) walk(v, key);
-        else if (/scheme/.test(key) && /e_r/.test(key)) add(key, v);
-      }
-    };
-    walk(job.summary || {}, '');
-    return out;
+    return schemeEntries(job.summary).map(([k, v]) => [`e_r_schemes.${k}`, schemeText(v), v]);
+  }
+
+  function jobErText(j) {
+    const sch = schemeEntries(j.summary);
+    if (sch.length) return sch.map(([k, v]) => `${k.replace('scheme', 's')} ${fmt(v.last)}`).join(' · ');
+    return j.summary && j.summary.e_r ? vec(j.summary.e_r) : '';
   }
 
   function renderJob(head, body, job, spec, nodes, history, fields) {
@@ -356,7 +364,9 @@
       if (job.run) rows.push(['wall s / cpu s / peak MB', `${fmt(job.run.wall_s)} / ${fmt(job.run.cpu_s)} / ${fmt(job.run.max_rss_kb / 1024)}`]);
       if (r.timings) rows.push(['timings', Object.entries(r.timings).map(([k, v]) => `${k} ${fmt(v)}`).join(', ')]);
       parts.push(h('div', {class: 'card'}, h('h3', {}, 'Result'), h('table', {class: 'kv', id: 'result-table'},
-        h('tbody', {}, rows.map(([k, v]) => h('tr', {'data-key': k}, h('th', {class: 'mono'}, k), h('td', {class: 'num'}, String(v))))))));
+        h('tbody', {}, rows.map(([k, v, o]) => h('tr', {'data-key': k, 'data-last': o ? String(o.last) : null, 'data-max': o ? String(o.max) : null,
+          title: o ? 'e_r of (89)/(91) for this typing: the last step and the largest over the steps' : null},
+        h('th', {class: 'mono'}, k), h('td', {class: 'num'}, String(v))))))));
       if (Array.isArray(r.interfaces) && r.interfaces.length) parts.push(interfacesCard(r, spec, nodes));
       const hp = h('div', {class: 'card plots'});
       if (historyPlot(hp, [{label: '', history: history || r.history || []}], 'plot-job-history')) parts.push(hp);

@@ -284,6 +284,7 @@ describe('ccmpd dashboard', () => {
 
   it('crack run: load-displacement curve, crack tip path and the per-scheme e_r of the summary', async () => {
     const {body: job} = await api(`/v1/jobs/${CRACK}`);
+    assert.equal(job.status, 'succeeded', job.error);
     const {body: hist} = await api(`/v1/jobs/${CRACK}/history`);
     await page.goto(`${BASE}/#/job/${CRACK}`);
     await page.locator('#plot-load-displacement svg').waitFor();
@@ -294,12 +295,15 @@ describe('ccmpd dashboard', () => {
     assert.ok(tips > 0);
     assert.equal(await page.locator('#plot-crack-tip g.series[data-name="crack tip"] circle.pt').count(), tips);
     // The summary's e_r per scheme (e_r of (89)/(91) for the scheme 1 and scheme 2 typings).
-    const flat = {};
-    const walk = (o, pre) => { for (const [k, v] of Object.entries(o || {})) { const key = pre ? `${pre}.${k}` : k; if (v && typeof v === 'object' && !Array.isArray(v)) walk(v, key); else flat[key] = v; } };
-    walk(job.summary, '');
-    const schemeKeys = Object.keys(flat).filter((k) => /scheme/.test(k) && /e_r/.test(k) && typeof flat[k] === 'number');
-    assert.ok(schemeKeys.length >= 2, `per-scheme e_r in the summary: ${Object.keys(flat)}`);
-    for (const k of schemeKeys) await page.locator(`#result-table tr[data-key="${k}"]`).waitFor();
+    const schemes = job.summary.e_r_schemes;
+    assert.ok(schemes && schemes.scheme1 && schemes.scheme2, `e_r_schemes in the summary: ${JSON.stringify(job.summary)}`);
+    for (const [k, v] of Object.entries(schemes)) {
+      const row = page.locator(`#result-table tr[data-key="e_r_schemes.${k}"]`);
+      await row.waitFor();
+      assert.equal(await row.getAttribute('data-last'), String(v.last), k);
+      assert.equal(await row.getAttribute('data-max'), String(v.max), k);
+    }
+    await page.locator('#result-table').screenshot({path: path.join(SHOTS, 'result-schemes.png')});
   });
 
   it('brokenshire run: the crack surface in 3D and sections', async (t) => {
