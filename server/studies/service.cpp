@@ -73,7 +73,9 @@ void DataDir::clean_scratch() const {
   for (const auto& entry : fs::directory_iterator(work_dir(), ec)) fs::remove_all(entry.path(), ec);
   for (const auto& entry : fs::directory_iterator(results_dir(), ec)) {
     const auto name = entry.path().filename().string();
-    if (name.size() > 4 && name.compare(name.size() - 4, 4, ".tmp") == 0) fs::remove(entry.path(), ec);
+    // "X.tmp" (older writers) and temporary_name's "X.tmp.PID.N" (the sidecar, a copied result file).
+    if ((name.size() > 4 && name.compare(name.size() - 4, 4, ".tmp") == 0) || name.find(".tmp.") != std::string::npos)
+      fs::remove(entry.path(), ec);
   }
 }
 
@@ -84,8 +86,11 @@ int DataDir::remove_orphan_results(const std::vector<std::string>& stored) const
   for (const auto& p : stored) keep.insert(fs::weakly_canonical(p, ec).string());
   int n = 0;
   for (const auto& entry : fs::directory_iterator(results_dir(), ec)) {
-    if (entry.path().extension() != ".h5") continue;
-    if (keep.count(fs::weakly_canonical(entry.path(), ec).string()) == 0) n += fs::remove(entry.path(), ec) ? 1 : 0;
+    // A result file, or the XDMF sidecar of one (j1.a1.xdmf beside j1.a1.h5).
+    fs::path h5 = entry.path();
+    if (h5.extension() == ".xdmf") h5.replace_extension(".h5");
+    else if (h5.extension() != ".h5") continue;
+    if (keep.count(fs::weakly_canonical(h5, ec).string()) == 0) n += fs::remove(entry.path(), ec) ? 1 : 0;
   }
   return n;
 }
