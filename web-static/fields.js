@@ -231,7 +231,7 @@
     const haveLib = steps.length ? await loadPlotly() : false;
     const slider = h('input', {type: 'range', id: 'field-step', min: 0, max: Math.max(0, steps.length - 1), step: 1, value: Math.max(0, steps.length - 1)});
     const label = h('span', {id: 'field-step-label', class: 'mono'});
-    const threshold = h('input', {type: 'number', id: 'field-threshold', min: 0, max: 1, step: 0.05, value: 0.5, class: 'mono'});
+    const threshold = h('input', {type: 'number', id: 'field-threshold', min: 0, max: 1, step: 'any', value: 0.5, class: 'mono', title: 'default: 0.5, or half the largest damage of the step where that is below 1'});
     const sectionAxis = h('select', {id: 'section-axis'}, AXES.map((a) => h('option', {value: a}, `${a} = const`)));
     const sectionPos = h('input', {type: 'range', id: 'section-pos', min: 0, max: 0, step: 1, value: 0});
     const sectionLabel = h('span', {id: 'section-label', class: 'mono small'});
@@ -319,7 +319,7 @@
       setAxis();
       sectionAxis.addEventListener('change', () => { setAxis(); redraw(); });
       sectionPos.addEventListener('input', () => redraw());
-      threshold.addEventListener('change', () => redraw());
+      threshold.addEventListener('change', () => { threshold.dataset.user = '1'; redraw(); });
     }
 
     let seq = 0;
@@ -365,7 +365,16 @@
       pts.values.hasScheme2 = !!t2;
       pts.values.logD2 = pick(d2, (v) => (v > 0 && Number.isFinite(v) ? Math.log10(v) : null));
       const jobs = [drawMaps(els, pts, labels, tip)];
-      if (dim === 3 && dm) jobs.push(drawSurface(els.surface, coords, coordOf, dm, Number(threshold.value), s));
+      if (dim === 3 && dm) {
+        // Until the user sets one: 0.5, or half the step's largest damage where that is below 1
+        // (a run with a few broken bonds, e.g. the tiny Brokenshire test, has damage ≈ 0.05).
+        if (!threshold.dataset.user) {
+          let mx = 0;
+          for (let r = 0; r < rows(dm); r++) if (dm.data[r] > mx) mx = dm.data[r];
+          threshold.value = String(mx >= 1 || mx === 0 ? 0.5 : Number((mx / 2).toPrecision(2)));
+        }
+        jobs.push(drawSurface(els.surface, coords, coordOf, dm, Number(threshold.value), s));
+      }
       await Promise.all(jobs);
       if (my !== seq) return;
       for (const e of Object.values(els)) e.dataset.step = String(s.step);
@@ -413,7 +422,7 @@
     const span = hi.map((h2, a) => Math.max(1e-12, h2 - lo[a])), m = Math.max(...span);
     return Plotly.react(el, [
       {type: 'scatter3d', mode: 'markers', x, y, z, name: `damage > ${threshold}`,
-        marker: {size: 3, color: v, cmin: threshold, cmax: 1, colorscale: DAMAGE_SCALE, colorbar: {title: {text: 'damage'}, len: 0.8}},
+        marker: {size: 4, color: v, cmin: 0, cmax: Math.max(threshold * 1.01, ...v), colorscale: DAMAGE_SCALE, colorbar: {title: {text: 'damage'}, len: 0.8}},
         hovertemplate: 'x %{x:.4g}<br>y %{y:.4g}<br>z %{z:.4g}<br>damage %{marker.color:.3f}<extra></extra>'},
       {type: 'scatter3d', mode: 'lines', x: bx, y: by, z: bz, name: 'specimen', line: {color: '#8a94a6', width: 2}, hoverinfo: 'skip'}],
     {title: {text: `crack surface: ${x.length} nodes with damage > ${threshold} · step ${s.step}`, font: {size: 14}, x: 0.02},

@@ -159,7 +159,12 @@ void register_web_routes(httplib::Server& server, Store& store) {
   for (const auto* f = embedded::web_files; f->path; ++f) {
     const std::string path = f->path;
     const std::string body(reinterpret_cast<const char*>(f->data), f->size);
-    const std::string type = content_type(path);
+    // Third-party files (vendor/: plotly.js, 4.8 MB) go out uncompressed: httplib compresses text/*
+    // with brotli at its highest quality when the browser accepts br, which takes ~35 s for plotly
+    // on a busy machine; "application/javascript; charset=utf-8" is a script type that it leaves alone.
+    const bool vendor = path.rfind("vendor/", 0) == 0;
+    const std::string type = vendor && path.size() > 3 && path.substr(path.size() - 3) == ".js" ? "application/javascript; charset=utf-8"
+                                                                                               : content_type(path);
     auto handler = [body, type](const Request&, Response& res) {
       res.status = 200;
       res.set_header("Cache-Control", "no-cache");

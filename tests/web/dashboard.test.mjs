@@ -213,7 +213,13 @@ describe('ccmpd dashboard', () => {
     const r = await fetch(`${BASE}/vendor/plotly.min.js`);
     if (!fs.existsSync(lib)) { assert.equal(r.status, 404); return; }
     assert.equal(r.status, 200);
-    assert.ok(r.headers.get('content-type').startsWith('text/javascript'));
+    assert.equal(r.headers.get('content-type'), 'application/javascript; charset=utf-8');  // not compressed (web.cpp)
+    // A browser's Accept-Encoding must not make the server brotli-compress 4.8 MB on every page load.
+    const t0 = Date.now();
+    const br = await fetch(`${BASE}/vendor/plotly.min.js`, {headers: {'Accept-Encoding': 'gzip, deflate, br'}});
+    await br.arrayBuffer();
+    assert.equal(br.headers.get('content-encoding'), null);
+    assert.ok(Date.now() - t0 < 10000, `served in ${Date.now() - t0} ms`);
     assert.ok(Buffer.from(await r.arrayBuffer()).equals(fs.readFileSync(lib)), 'served bytes equal node_modules');
   });
 
