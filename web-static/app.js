@@ -141,7 +141,7 @@
         h('td', {}, j.scene),
         h('td', {}, badge(j.status)),
         h('td', {}, j.status === 'running' ? progressBar(j.progress, j.stage) : ''),
-        h('td', {class: 'num'}, j.summary && j.summary.e_r ? vec(j.summary.e_r) : ''),
+        h('td', {class: 'num', title: schemeEntries(j.summary).length ? 'e_r per typing (scheme 1, scheme 2), last step' : null}, jobErText(j)),
         h('td', {class: 'num'}, j.run ? fmt(j.run.wall_s) : ''),
         h('td', {class: 'small'}, when(j.created_at))))));
   }
@@ -293,7 +293,7 @@
     const head = h('section', {id: 'job-head'}, h('h2', {}, `Job ${id}`));
     const body = h('section', {id: 'job-body'});
     $view.replaceChildren(head, body);
-    let spec = null, nodes = null, history = null, last = '';
+    let spec = null, nodes = null, history = null, fields = null, last = '';
     return poller(async () => {
       const job = await api(`/v1/jobs/${id}`);
       if (!spec) spec = (await api(`/v1/jobs/${id}/spec`)).spec;
@@ -301,17 +301,43 @@
       if (job.status === 'succeeded') {
         if (!history) history = (await api(`/v1/jobs/${id}/history`)).history || [];
         if (!nodes) { try { nodes = await api(`/v1/jobs/${id}/nodes`); } catch (e) { nodes = {coordinates: []}; } }
+        // The stored snapshot fields (issue 15): one card per job view, kept across redraws.
+        if (!fields && window.Fields) fields = window.Fields.card(job.id, history.length ? history : (job.result && job.result.history) || []);
       }
       const key = JSON.stringify([job, !!spec, !!nodes, !!history]);
       if (key !== last) {
         last = key;
-        renderJob(head, body, job, spec, nodes, history);
+        renderJob(head, body, job, spec, nodes, history, fields);
       }
       return final;
     }, (final) => (final ? 0 : 1000));
   }
 
-  function renderJob(head, body, job, spec, nodes, history) {
+  // Per-scheme out-of-balance of crack runs (item 5 of issue 15): the summary's e_r_schemes, the e_r
+  // of (89)/(91) for the scheme 1 and scheme 2 typings, last and largest over the steps, in place of
+  // the per-component e_r (whose x component is degenerate: one pinned x dof gives e_r_x = 1).
+  function schemeEntries(summary) {
+    const e = summary && summary.e_r_schemes;
+    if (!e || typeof e !== 'object') return [];
+    return Object.entries(e).filter(([, v]) => v && typeof v === 'object');
+  }
+
+  function schemeText(v) {
+    return `last ${fmt(v.last)}${v.last_step !== undefined ? ` (step ${v.last_step})` : ''} · max ${fmt(v.max)}` +
+      (v.max_step !== undefined ? ` (step ${v.max_step})` : '');
+  }
+
+  function schemeRows(job) {
+    return schemeEntries(job.summary).map(([k, v]) => [`e_r_schemes.${k}`, schemeText(v), v]);
+  }
+
+  function jobErText(j) {
+    const sch = schemeEntries(j.summary);
+    if (sch.length) return sch.map(([k, v]) => `${k.replace('scheme', 's')} ${fmt(v.last)}`).join(' · ');
+    return j.summary && j.summary.e_r ? vec(j.summary.e_r) : '';
+  }
+
+  function renderJob(head, body, job, spec, nodes, history, fields) {
     put(head,
       h('h2', {}, `Job ${job.id} `, badge(job.status), h('span', {class: 'muted'}, ` ${job.scene || ''}`)),
       job.status === 'running' || job.status === 'queued' ? progressBar(job.progress, job.stage || job.status) : null,
@@ -334,14 +360,18 @@
       if (r.F_analytical !== undefined) rows.push(['F_analytical', vec(r.F_analytical)]);
       if (r.gamma !== undefined) rows.push(['gamma', vec(r.gamma)]);
       if (r.horizon !== undefined) rows.push(['horizon', fmt(r.horizon)]);
+      for (const row of schemeRows(job)) rows.push(row);
       if (job.run) rows.push(['wall s / cpu s / peak MB', `${fmt(job.run.wall_s)} / ${fmt(job.run.cpu_s)} / ${fmt(job.run.max_rss_kb / 1024)}`]);
       if (r.timings) rows.push(['timings', Object.entries(r.timings).map(([k, v]) => `${k} ${fmt(v)}`).join(', ')]);
       parts.push(h('div', {class: 'card'}, h('h3', {}, 'Result'), h('table', {class: 'kv', id: 'result-table'},
-        h('tbody', {}, rows.map(([k, v]) => h('tr', {'data-key': k}, h('th', {class: 'mono'}, k), h('td', {class: 'num'}, String(v))))))));
+        h('tbody', {}, rows.map(([k, v, o]) => h('tr', {'data-key': k, 'data-last': o ? String(o.last) : null, 'data-max': o ? String(o.max) : null,
+          title: o ? 'e_r of (89)/(91) for this typing: the last step and the largest over the steps' : null},
+        h('th', {class: 'mono'}, k), h('td', {class: 'num'}, String(v))))))));
       if (Array.isArray(r.interfaces) && r.interfaces.length) parts.push(interfacesCard(r, spec, nodes));
       const hp = h('div', {class: 'card plots'});
       if (historyPlot(hp, [{label: '', history: history || r.history || []}], 'plot-job-history')) parts.push(hp);
     }
+    if (fields) parts.push(fields);
     parts.push(h('div', {class: 'card'}, h('h3', {}, 'Resolved spec'), h('pre', {class: 'json', id: 'job-spec'}, JSON.stringify(spec, null, 2))));
     if (r) parts.push(h('details', {class: 'card'}, h('summary', {}, 'Full result document'), h('pre', {class: 'json'}, JSON.stringify(r, null, 2))));
     put(body, parts);
