@@ -4,16 +4,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs="${CCMPD_JOBS:-2}"
+# Each stage says when it starts, so that a slow CI run shows where its time went.
+stage() { echo "== $1 ($(date -u +%H:%M:%S), ${SECONDS} s into the run)"; }
+stage "Release build"
 bash scripts/build.sh
+stage "Release tests"
 ctest --test-dir build --output-on-failure -j"$jobs" --timeout 900
 
 if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   # The engine under ASan + UBSan: every engine test (unit, verification, regression, stability)
   # and the bad-spec CLI suite. The service, browser and Slurm integration tests run in the Release
   # build above (they start servers, browsers and daemons; their C++ is the same code).
-  echo "== sanitizer build (ASan + UBSan): engine tests =="
+  stage "sanitizer build (ASan + UBSan): engine tests"
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCMPD_SANITIZE=ON -DCCMPD_BENCH=OFF >/dev/null
   cmake --build build-asan -j"$jobs" --target ccmpd ccmpd_tests ccmpd_stability_tests
+  stage "sanitizer tests"
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
   # The engine tests in two gtest shards (2 cores), then the stability tests (3 s); each log ends
   # with its own gtest summary.
@@ -36,12 +41,14 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
     grep -E "FAILED|ERROR: AddressSanitizer|runtime error" -A 20 build-asan/*-tests*.log | head -n 200
     exit 1
   fi
+  stage "bad specs and hostile requests under the sanitizers"
   bash tests/cli/bad_specs.sh build-asan/cli/ccmpd tests/specs/bad
   # The server under ASan + UBSan against 1,000 hostile requests (tests/hostile/requests.py).
   python3 tests/hostile/requests.py build-asan/cli/ccmpd . 1000
 fi
 
 if [ "${CCMPD_SKIP_FUZZ:-0}" != "1" ] && command -v clang++ >/dev/null; then
-  echo "== libFuzzer: spec parser and expression evaluator (${CCMPD_FUZZ_SECONDS:-60} s) =="
+  stage "libFuzzer: spec parser and expression evaluator (${CCMPD_FUZZ_SECONDS:-60} s)"
   bash scripts/fuzz.sh "${CCMPD_FUZZ_SECONDS:-60}"
 fi
+stage "done"

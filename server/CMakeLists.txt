@@ -33,7 +33,8 @@ configure_file(${CMAKE_CURRENT_SOURCE_DIR}/http/server_generated.hpp.in ${CMAKE_
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/schemas/openapi.json)
 add_library(ccmpd_http STATIC http/http.cpp http/compare_routes.cpp http/field_routes.cpp)
 target_include_directories(ccmpd_http PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
-target_link_libraries(ccmpd_http PUBLIC ccmpd_jobs ccmpd_reports PkgConfig::HTTPLIB PRIVATE OpenSSL::Crypto)
+find_package(ZLIB REQUIRED)  # field answers gzipped by the server (http/field_routes.cpp)
+target_link_libraries(ccmpd_http PUBLIC ccmpd_jobs ccmpd_reports PkgConfig::HTTPLIB PRIVATE OpenSSL::Crypto ZLIB::ZLIB)
 include(${CMAKE_CURRENT_SOURCE_DIR}/http/web.cmake)
 
 add_library(ccmpd_commands STATIC commands/commands.cpp commands/nightly_commands.cpp)

@@ -40,6 +40,9 @@ add_test(NAME petsc_ranks COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/petsc_ran
 # Command-line tests: every spec in jobs/ runs, every bad spec exits 2 naming its pointer.
 add_test(NAME cli_jobs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/run_jobs.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME cli_bad_specs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_specs.sh $<TARGET_FILE:ccmpd> ${CMAKE_CURRENT_SOURCE_DIR}/specs/bad)
+# The result file through other readers: h5dump and meshio's XDMF reader (ParaView's format).
+add_test(NAME cli_result_readers COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/result_readers.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_result_readers PROPERTIES SKIP_RETURN_CODE 77)
 
 # Study service: unit tests of the store, sweeps, reports, workers, launcher and HDF5
 # files; HTTP integration tests on an ephemeral 127.0.0.1 port; the durability and README scripts.

@@ -1,6 +1,7 @@
 #include "http/field_routes.hpp"
 
 #include <httplib.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <bit>
@@ -30,6 +31,42 @@ std::vector<std::size_t> decimation_rows(std::size_t rows, std::size_t max_point
 }
 
 namespace {
+
+/// A field's JSON answer. cpp-httplib 0.11 compresses every JSON answer with brotli at quality 11
+/// when the client accepts br (browsers do): 6 s for the 4 MB JSON of a 250,000-node field, 0.3 s
+/// with gzip. Answers of 64 KiB and more are therefore gzipped here (zlib level 6) when the client
+/// accepts gzip; their type carries a charset parameter, which the library's exact list of
+/// compressible types does not match, so that it leaves them as they are.
+void set_field_json(const httplib::Request& req, httplib::Response& res, std::string text) {
+  constexpr std::size_t gzip_from = 64 * 1024;
+  const std::string accept = req.get_header_value("Accept-Encoding");
+  if (text.size() < gzip_from || accept.find("gzip") == std::string::npos) {
+    res.set_content(std::move(text), "application/json");
+    return;
+  }
+  z_stream z{};
+  // windowBits 15 + 16: a gzip wrapper, not zlib's.
+  if (deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) {
+    res.set_content(std::move(text), "application/json");
+    return;
+  }
+  std::string out(deflateBound(&z, static_cast<uLong>(text.size())), '\0');
+  z.next_in = reinterpret_cast<Bytef*>(text.data());
+  z.avail_in = static_cast<uInt>(text.size());
+  z.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.avail_out = static_cast<uInt>(out.size());
+  const int rc = deflate(&z, Z_FINISH);
+  const std::size_t written = out.size() - z.avail_out;
+  deflateEnd(&z);
+  if (rc != Z_STREAM_END) {
+    res.set_content(std::move(text), "application/json");
+    return;
+  }
+  out.resize(written);
+  res.set_header("Content-Encoding", "gzip");
+  res.set_header("Vary", "Accept-Encoding");
+  res.set_content(std::move(out), "application/json; charset=utf-8");
+}
 
 constexpr const char* kProblemType = "application/problem+json";
 
@@ -242,7 +279,7 @@ void one_field(Store& store, const httplib::Request& req, httplib::Response& res
     body["data"] = std::move(data);
   }
   // Compact (no indentation): a field is an array of up to millions of numbers.
-  res.set_content(body.dump(-1, ' ', false, json::error_handler_t::replace) + "\n", "application/json");
+  set_field_json(req, res, body.dump(-1, ' ', false, json::error_handler_t::replace) + "\n");
 }
 
 }  // namespace

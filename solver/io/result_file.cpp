@@ -295,10 +295,17 @@ void write_file(hid_t file, const Result& result, const Spec& spec, const WriteO
   if (result.history.is_array() && !result.history.empty()) write_history(file, result.history);
   const std::size_t per_cell = dim == 3 ? 8 : 4;
   const bool cells = !result.cells.empty() && result.cells.size() % per_cell == 0;
-  if (cells || (dim == 1 && n > 0)) {
+  if (n > 0) {
     H5Id g(group(file, "mesh"), H5Gclose);
-    if (cells)
+    if (cells) {
       write_array(g, "cells", result.cells.data(), result.cells.size() / per_cell, per_cell, sizeof(long long), H5T_STD_I64LE, H5T_NATIVE_LLONG, 0);
+    } else {
+      // Scenes without cells: one vertex per node, the XDMF Polyvertex connectivity (readers such
+      // as meshio want it spelled out; 0, 1, ..., n-1 deflates to almost nothing).
+      std::vector<int> vertices(n);
+      for (std::size_t i = 0; i < n; ++i) vertices[i] = static_cast<int>(i);
+      write_ints(g, "vertices", vertices, std::max(1, opt.node_deflate));
+    }
     // XDMF has no one-coordinate geometry: 1D points are X_Y_Z with Y = Z = these zeros.
     if (dim == 1) write_doubles(g, "zeros", std::vector<double>(n, 0.0), 1);
   }
@@ -457,7 +464,8 @@ std::string result_xdmf(const Result& result, const Spec& spec, const std::strin
             std::to_string(ncell) + "\">\n     " + xdmf_item(std::to_string(ncell) + " " + std::to_string(per_cell), "Int", 8, h5, "/mesh/cells") +
             "\n    </Topology>\n";
   } else {
-    mesh += "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" + N + "\" NodesPerElement=\"1\"/>\n";
+    mesh += "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" + N + "\" NodesPerElement=\"1\">\n     " +
+            xdmf_item(N + " 1", "Int", 4, h5, "/mesh/vertices") + "\n    </Topology>\n";
   }
   if (dim == 1) {
     mesh += "    <Geometry GeometryType=\"X_Y_Z\">\n     " + xdmf_item(N, "Float", 8, h5, "/nodes/coordinates") + "\n     " +

@@ -22,6 +22,7 @@
 //                          without the key holds NaN)
 //   /mesh/cells            cells x 4 (quadrilaterals) | cells x 8 (hexahedra, VTK order), int64
 //                          node indices; where the scene has cells
+//   /mesh/vertices         int32 0..n-1, scenes without cells: the XDMF Polyvertex connectivity
 //   /mesh/zeros            n zeros, 1D only: the Y and Z of the XDMF geometry (X_Y_Z)
 //   /steps/<NNNNNN>/       one group per snapshot step (zero-padded to 6 digits), attributes step
 //                          (int64) and load; datasets displacement (n x 3; 2D: u_z = 0), damage (n),

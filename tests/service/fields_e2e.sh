@@ -61,6 +61,19 @@ curl -sf "$url/v1/jobs/$job/fields/coordinates?max_points=500" >"$work/xy.json" 
 curl -sf "$url/v1/jobs/$job/fields/damage?step=$step&max_points=500" >"$work/damage500.json" || fail "GET damage?max_points"
 curl -sf -D "$work/bin.headers" -o "$work/u.bin" "$url/v1/jobs/$job/fields/displacement?step=$step&format=binary" || fail "GET displacement binary"
 curl -sf "$url/v1/jobs/$job/fields/cells" >"$work/cells.json" || fail "GET cells"
+# A browser's Accept-Encoding: a large field comes back gzipped by the server (never the library's
+# quality-11 brotli: seconds per MB), once, and decodes to the same JSON as the plain answer.
+curl -sf "$url/v1/jobs/$job/fields/displacement?step=$step" >"$work/u.json" || fail "GET displacement"
+curl -sf -H 'Accept-Encoding: gzip, deflate, br' -D "$work/gz.headers" -o "$work/u.json.gz" \
+  "$url/v1/jobs/$job/fields/displacement?step=$step" || fail "GET displacement (gzip, deflate, br)"
+grep -qi '^content-encoding: gzip' "$work/gz.headers" || fail "a large field with Accept-Encoding gzip, br is not gzipped: $(cat "$work/gz.headers")"
+/usr/bin/python3 -c '
+import gzip, json, sys
+plain = json.load(open(sys.argv[1]))
+packed = json.loads(gzip.decompress(open(sys.argv[2], "rb").read()))
+assert len(open(sys.argv[1], "rb").read()) >= 64 * 1024, "the field is too small to test compression"
+assert packed == plain, "gzipped field differs"
+' "$work/u.json" "$work/u.json.gz" || fail "gzipped field"
 code=$(curl -s -o /dev/null -w '%{http_code}' "$url/v1/jobs/$job/fields/cells?max_points=10")
 [ "$code" = 422 ] || fail "cells?max_points should be 422, got $code"
 code=$(curl -s -o /dev/null -w '%{http_code}' "$url/v1/jobs/$job/fields/damage?step=999999")
