@@ -16,7 +16,11 @@ if [ "${CCMPD_SKIP_SANITIZE:-0}" != "1" ]; then
   # and the bad-spec CLI suite. The service, browser and Slurm integration tests run in the Release
   # build above (they start servers, browsers and daemons; their C++ is the same code).
   stage "sanitizer build (ASan + UBSan): engine tests"
-  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCMPD_SANITIZE=ON -DCCMPD_BENCH=OFF >/dev/null
+  # -O1 -g1 (line tables only), the optimisation ASan's authors suggest: the build takes about half
+  # the CPU of -O2 -g (20 s against 37 s for server/http/field_routes.cpp), and the reports keep
+  # file and line.
+  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+    -DCCMPD_SANITIZE=ON -DCCMPD_BENCH=OFF >/dev/null
   cmake --build build-asan -j"$jobs" --target ccmpd ccmpd_tests ccmpd_stability_tests
   stage "sanitizer tests"
   export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
