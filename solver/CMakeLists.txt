@@ -39,7 +39,7 @@ add_library(ccmpd_spec STATIC spec/spec.cpp spec/result.cpp spec/resources.cpp)
 target_include_directories(ccmpd_spec PUBLIC ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(ccmpd_spec PUBLIC ccmpd_core PRIVATE OpenSSL::Crypto)
 
-add_library(ccmpd_io STATIC io/result_file.cpp io/csv_text.cpp)
+add_library(ccmpd_io STATIC io/result_file.cpp io/csv_text.cpp io/hdf5_read.cpp)
 target_include_directories(ccmpd_io PRIVATE ${HDF5_INCLUDE_DIRS})
 find_package(ZLIB REQUIRED)  # the result file's chunks are deflated on all threads (io/result_file.cpp)
 target_link_libraries(ccmpd_io PUBLIC ccmpd_spec PRIVATE ${HDF5_C_LIBRARIES} ZLIB::ZLIB)

@@ -13,27 +13,18 @@
 #include <map>
 
 #include "core/atomic_file.hpp"
+#include "io/hdf5_read.hpp"
 #include "io/result_file.hpp"
 #include "store/text_file.hpp"
 
 namespace ccmpd::server {
 
+using io::H5Id;
+using io::link_names;
+using io::read_string_attr;
+using io::read_string_set;
+
 namespace {
-
-/// Closes an HDF5 identifier on scope exit.
-class H5Id {
- public:
-  H5Id(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
-  ~H5Id() { if (id_ >= 0) close_(id_); }
-  H5Id(const H5Id&) = delete;
-  H5Id& operator=(const H5Id&) = delete;
-  operator hid_t() const { return id_; }
-  bool ok() const { return id_ >= 0; }
-
- private:
-  hid_t id_;
-  herr_t (*close_)(hid_t);
-};
 
 struct H5Failure : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -157,57 +148,6 @@ void Hdf5ResultWriter::discard(const std::string& path) {
 
 namespace {
 
-std::string read_string_attr(hid_t loc, const char* name) {
-  if (H5Aexists(loc, name) <= 0) return {};
-  H5Id attr(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
-  if (!attr.ok()) return {};
-  H5Id type(H5Aget_type(attr), H5Tclose);
-  if (H5Tget_class(type) != H5T_STRING) return {};
-  if (H5Tis_variable_str(type) > 0) {  // h5py's default, and what other writers may use
-    H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-    H5Tset_size(mem, H5T_VARIABLE);
-    char* p = nullptr;
-    if (H5Aread(attr, mem, &p) < 0 || p == nullptr) return {};
-    std::string s(p);
-    H5free_memory(p);
-    return s;
-  }
-  const std::size_t n = H5Tget_size(type);
-  std::string s(n, '\0');
-  H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(mem, n);
-  if (H5Aread(attr, mem, s.data()) < 0) return {};
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-
-std::string read_string_set(hid_t loc, const char* name) {
-  if (H5Lexists(loc, name, H5P_DEFAULT) <= 0) return {};
-  H5Id set(H5Dopen2(loc, name, H5P_DEFAULT), H5Dclose);
-  if (!set.ok()) return {};
-  H5Id type(H5Dget_type(set), H5Tclose);
-  if (H5Tget_class(type) != H5T_STRING) return {};
-  if (H5Tis_variable_str(type) > 0) {
-    H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-    H5Tset_size(mem, H5T_VARIABLE);
-    H5Id space(H5Dget_space(set), H5Sclose);
-    if (H5Sget_simple_extent_npoints(space) != 1) return {};
-    char* p = nullptr;
-    if (H5Dread(set, mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, &p) < 0 || p == nullptr) return {};
-    std::string s(p);
-    H5free_memory(p);
-    return s;
-  }
-  const std::size_t n = H5Tget_size(type);
-  std::string s(n, '\0');
-  H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(mem, n);
-  H5Tset_strpad(mem, H5T_STR_NULLPAD);
-  if (H5Dread(set, mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, s.data()) < 0) return {};
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-
 json read_doubles(hid_t loc, const char* name) {
   if (H5Lexists(loc, name, H5P_DEFAULT) <= 0) return nullptr;
   H5Id set(H5Dopen2(loc, name, H5P_DEFAULT), H5Dclose);
@@ -224,29 +164,9 @@ json read_doubles(hid_t loc, const char* name) {
   return {{"shape", shape}, {"data", v}};
 }
 
-/// The names of a group's links, in name order.
-std::vector<std::string> link_names(hid_t group) {
-  std::vector<std::string> names;
-  H5G_info_t info{};
-  if (H5Gget_info(group, &info) < 0) return names;
-  for (hsize_t i = 0; i < info.nlinks; ++i) {
-    char name[512];
-    if (H5Lget_name_by_idx(group, ".", H5_INDEX_NAME, H5_ITER_INC, i, name, sizeof name, H5P_DEFAULT) > 0) names.emplace_back(name);
-  }
-  return names;
-}
-
+/// NaN where the attribute is absent or not a scalar number (the callers test isfinite).
 double read_double_attr(hid_t loc, const char* name) {
-  if (H5Aexists(loc, name) <= 0) return std::numeric_limits<double>::quiet_NaN();
-  H5Id attr(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
-  if (!attr.ok()) return std::numeric_limits<double>::quiet_NaN();
-  H5Id space(H5Aget_space(attr), H5Sclose);
-  H5Id type(H5Aget_type(attr), H5Tclose);
-  const H5T_class_t cls = H5Tget_class(type);
-  if (H5Sget_simple_extent_npoints(space) != 1 || (cls != H5T_INTEGER && cls != H5T_FLOAT)) return std::numeric_limits<double>::quiet_NaN();
-  double v = 0;
-  if (H5Aread(attr, H5T_NATIVE_DOUBLE, &v) < 0) return std::numeric_limits<double>::quiet_NaN();
-  return v;
+  return io::read_number_attr(loc, name).value_or(std::numeric_limits<double>::quiet_NaN());
 }
 
 }  // namespace

@@ -1,4 +1,5 @@
 #include "io/result_file.hpp"
+#include "io/hdf5_read.hpp"
 
 #include <hdf5.h>
 #include <zlib.h>
@@ -29,21 +30,6 @@ using nlohmann::json;
 // largest case that stores 77 MB of node arrays in 1.2 MB for ~0.1 s more than a contiguous write
 // (level 4: 0.96 MB for 3x the time); the chunks are deflated on all threads.
 constexpr hsize_t chunk_rows = 1 << 16;
-
-/// Closes an HDF5 identifier on scope exit.
-class H5Id {
- public:
-  H5Id(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
-  ~H5Id() { if (id_ >= 0) close_(id_); }
-  H5Id(const H5Id&) = delete;
-  H5Id& operator=(const H5Id&) = delete;
-  operator hid_t() const { return id_; }
-  bool ok() const { return id_ >= 0; }
-
- private:
-  hid_t id_;
-  herr_t (*close_)(hid_t);
-};
 
 struct H5Failure : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -340,61 +326,7 @@ Error write_error(const std::string& what, int err) {
 
 // --- reading ---
 
-std::string read_string_attr(hid_t loc, const char* name) {
-  if (H5Aexists(loc, name) <= 0) return {};
-  H5Id attr(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
-  if (!attr.ok()) return {};
-  H5Id type(H5Aget_type(attr), H5Tclose);
-  if (H5Tget_class(type) != H5T_STRING) return {};
-  const std::size_t n = H5Tget_size(type);
-  std::string s(n, '\0');
-  H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(mem, n);
-  if (H5Aread(attr, mem, s.data()) < 0) return {};
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-
-std::optional<double> read_number_attr(hid_t loc, const char* name) {
-  if (H5Aexists(loc, name) <= 0) return std::nullopt;
-  H5Id attr(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
-  double v = 0;
-  if (!attr.ok() || H5Aread(attr, H5T_NATIVE_DOUBLE, &v) < 0) return std::nullopt;
-  return v;
-}
-
-std::string read_string_set(hid_t loc, const char* name) {
-  if (H5Lexists(loc, name, H5P_DEFAULT) <= 0) return {};
-  H5Id set(H5Dopen2(loc, name, H5P_DEFAULT), H5Dclose);
-  if (!set.ok()) return {};
-  H5Id type(H5Dget_type(set), H5Tclose);
-  const std::size_t n = H5Tget_size(type);
-  std::string s(n, '\0');
-  H5Id mem(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(mem, n);
-  H5Tset_strpad(mem, H5T_STR_NULLPAD);
-  if (H5Dread(set, mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, s.data()) < 0) return {};
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-
 bool exists(hid_t loc, const std::string& name) { return H5Lexists(loc, name.c_str(), H5P_DEFAULT) > 0; }
-
-/// The names of a group's links, in name order.
-std::vector<std::string> link_names(hid_t g) {
-  std::vector<std::string> out;
-  H5G_info_t info{};
-  if (H5Gget_info(g, &info) < 0) return out;
-  for (hsize_t i = 0; i < info.nlinks; ++i) {
-    const ssize_t len = H5Lget_name_by_idx(g, ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
-    if (len <= 0) continue;
-    std::string name(static_cast<std::size_t>(len) + 1, '\0');
-    H5Lget_name_by_idx(g, ".", H5_INDEX_NAME, H5_ITER_INC, i, name.data(), name.size(), H5P_DEFAULT);
-    name.resize(static_cast<std::size_t>(len));
-    out.push_back(name);
-  }
-  return out;
-}
 
 /// The first dimension of a dataset (0 where it is missing).
 std::size_t rows_of(hid_t loc, const char* name) {
