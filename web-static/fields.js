@@ -14,21 +14,7 @@
   const NODE_TYPES = [['FEM', '#dbe4f0'], ['PD (both schemes)', '#c62828'], ['PD in scheme 2 only', '#ff9f40'], ['PD in scheme 1 only', '#7b4fb0']];
   const DAMAGE_SCALE = [[0, '#f4f4f4'], [0.15, '#fde0a8'], [0.4, '#f59044'], [0.7, '#d7301f'], [1, '#6b0000']];
 
-  function h(tag, attrs, ...children) {
-    const e = document.createElement(tag);
-    for (const [k, v] of Object.entries(attrs || {})) {
-      if (v === undefined || v === null || v === false) continue;
-      if (k === 'class') e.className = v;
-      else if (k === 'text') e.textContent = v;
-      else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
-      else e.setAttribute(k, v === true ? '' : String(v));
-    }
-    for (const c of children.flat()) {
-      if (c === null || c === undefined || c === false) continue;
-      e.appendChild(typeof c === 'string' || typeof c === 'number' ? document.createTextNode(String(c)) : c);
-    }
-    return e;
-  }
+  const h = Plot.h;
 
   async function getJSON(url) {
     const res = await fetch(url, {headers: {'Accept': 'application/json'}});

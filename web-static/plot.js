@@ -6,6 +6,24 @@
   const NS = 'http://www.w3.org/2000/svg';
   const COLORS = ['#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#ff7f0e', '#17becf', '#8c564b', '#e377c2'];
 
+  // An HTML element with attributes (class, text, on<event>, the rest as attributes) and children
+  // (elements, strings, numbers; null/false skipped): the dashboard's one DOM builder.
+  function h(tag, attrs, ...children) {
+    const e = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (v === undefined || v === null || v === false) continue;
+      if (k === 'class') e.className = v;
+      else if (k === 'text') e.textContent = v;
+      else if (k.startsWith('on')) e.addEventListener(k.slice(2), v);
+      else e.setAttribute(k, v === true ? '' : String(v));
+    }
+    for (const c of children.flat()) {
+      if (c === null || c === undefined || c === false) continue;
+      e.appendChild(typeof c === 'string' || typeof c === 'number' ? document.createTextNode(String(c)) : c);
+    }
+    return e;
+  }
+
   function el(name, attrs, parent) {
     const e = document.createElementNS(NS, name);
     for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, String(v));
@@ -232,5 +250,5 @@
     return wrap;
   }
 
-  window.Plot = {plot, nodeMap, fmt, COLORS};
+  window.Plot = {plot, nodeMap, fmt, h, COLORS};
 })();
