@@ -32,10 +32,7 @@ int main(int argc, char** argv) {
     else if (arg == "--repeat" && a + 1 < argc) repeat = std::stoi(argv[++a]);
     else path = arg;
   }
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  auto spec = parse_spec_text(text.str());
+  auto spec = bench::read_spec_file(path);
   if (!spec) {
     std::cerr << format_errors(spec.errors()) << "\n";
     return 2;

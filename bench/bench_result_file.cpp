@@ -12,6 +12,7 @@
 #include <sstream>
 #include <string>
 
+#include "bench_support.hpp"
 #include "core/elapsed.hpp"
 #include "io/csv_text.hpp"
 #include "io/result_file.hpp"
@@ -30,10 +31,7 @@ int main(int argc, char** argv) {
     else if (arg == "--dir" && a + 1 < argc) dir = argv[++a];
     else path = arg;
   }
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  auto spec = parse_spec_text(text.str());
+  auto spec = bench::read_spec_file(path);
   if (!spec) {
     std::cerr << format_errors(spec.errors()) << "\n";
     return 2;

@@ -42,10 +42,7 @@ int main(int argc, char** argv) {
     if (s == "--out" && a + 1 < argc) out_dir = argv[++a];
     if (s == "--history") history = true;
   }
-  std::ifstream in(argv[1]);
-  std::stringstream buf;
-  buf << in.rdbuf();
-  auto spec = parse_spec_text(buf.str());
+  auto spec = bench::read_spec_file(argv[1]);
   if (!spec) { std::cerr << format_errors(spec.errors()); return 2; }
   ErrProgress progress;
   const auto t0 = Clock::now();
