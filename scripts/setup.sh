@@ -13,6 +13,7 @@ PKGS=(
   hdf5-tools python3-meshio  # tests/cli/result_readers.sh: h5dump and an XDMF reader open result.h5 / result.xdmf
   slurm-wlm munge  # tests/slurm/run.sh: a one-node Slurm cluster on localhost (about 80 s to install)
   chromium
+  nginx openssl  # tests/service/nginx_proxy.py: docs/nginx/ccmpd.conf in front of ccmpd serve
 )
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi

@@ -62,6 +62,10 @@ target_compile_definitions(ccmpd_service_tests PRIVATE CCMPD_SOURCE_DIR="${CMAKE
 add_dependencies(ccmpd_service_tests ccmpd)
 gtest_discover_tests(ccmpd_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180)
 add_test(NAME service_kill9_recovery COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/kill9_recovery.sh $<TARGET_FILE:ccmpd>)
+# kill -9 of job children at random moments in a 100-point study, then a full disk (a tmpfs) freed
+# and --retry-failed: nothing lost, nothing run twice, results equal direct runs.
+add_test(NAME service_kill9_children COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/service/kill9_children.py $<TARGET_FILE:ccmpd>)
+set_tests_properties(service_kill9_children PROPERTIES TIMEOUT 900)
 add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/readme_recipes.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_ranks_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/ranks_study.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
@@ -70,6 +74,9 @@ set_tests_properties(service_kill9_recovery service_readme_recipes service_study
 # stored result.h5 (h5py) and its XDMF sidecar (issue 15).
 add_test(NAME service_fields_e2e COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/fields_e2e.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_fields_e2e PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77)
+# docs/nginx/ccmpd.conf in front of ccmpd serve (TLS, deadlines, limits); exit 77 without nginx.
+add_test(NAME service_nginx_proxy COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/service/nginx_proxy.py $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(service_nginx_proxy PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
 
 # Comparisons against baselines and the Slurm executor (fake scheduler); the Slurm
 # integration script (a one-node cluster on localhost; skipped, exit 77, only where Slurm cannot start).

@@ -37,6 +37,7 @@ struct CommonOptions {
   double job_timeout_s = 3600.0;
   double job_memory_mb = 8192.0;
   int threads_per_job = 1;
+  int job_nice = 10;
   int max_attempts = 3;
   double retry_backoff_s = 2.0;
   bool oversubscribe = false;
@@ -54,6 +55,9 @@ struct CommonOptions {
         ->capture_default_str()->check(CLI::Range(16.0, 1e7));
     cmd->add_option("--threads-per-job", threads_per_job, "OMP_NUM_THREADS of each job")->capture_default_str()
         ->check(CLI::Range(1, 256));
+    cmd->add_option("--job-nice", job_nice,
+                    "niceness of each job child (0: the server's own): the HTTP server and its pollers keep their CPU share while jobs run")
+        ->capture_default_str()->check(CLI::Range(0, 19));
     cmd->add_option("--max-attempts", max_attempts,
                     "attempts of a new job: a child killed from outside (SIGKILL, SIGTERM), ENOSPC/EIO or an expired lease is retried")
         ->capture_default_str()->check(CLI::Range(1, 100));
@@ -77,6 +81,7 @@ struct CommonOptions {
     c.limits.memory_bytes = 0;  // ASan reserves terabytes of address space: RLIMIT_AS would stop every child
 #endif
     c.threads_per_job = threads_per_job;
+    c.job_nice = job_nice;
     c.retry_backoff_s = retry_backoff_s;
     c.mpi.mpirun = find_executable(mpirun);
     c.mpi.cores = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));

@@ -130,7 +130,10 @@ AttemptResult run_engine_attempt(Launcher& launcher, ChildWatcher& watcher, Resu
   if (!exited_ok) {
     out.kind = AttemptResult::Kind::failed;
     out.error = describe_failure(child, a.launch.limits);
-    out.transient = transient_failure(child);
+    // The engine writes its own result file, so a full disk shows as its I/O exit (1) with the
+    // errno text in stderr: the disk's fault, retried like the server's own ENOSPC writes.
+    out.transient = transient_failure(child) ||
+                    (child.signal == 0 && child.exit_code == exit_code(ErrorKind::io) && transient_io_error(child.err_tail));
     return out;
   }
   out.result = json::parse(child.out, nullptr, false);

@@ -40,7 +40,8 @@ std::string describe_failure(const ChildResult& r, const Limits& limits);
 /// own fault (SIGSEGV, SIGABRT: the engine is deterministic) nor by one of our limits.
 bool transient_failure(const ChildResult& r);
 
-/// True when an I/O error's text names ENOSPC, EIO or EDQUOT (the disk, not the job).
+/// True when an I/O error's text names ENOSPC, EIO or EDQUOT (the disk, not the job): the server's
+/// own writes, and a child that exited 1 with such an error in its stderr (its result file).
 bool transient_io_error(const std::string& reason);
 
 RunStats stats_of(const ChildResult& r);

@@ -110,6 +110,7 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
       lim.rlim_cur = lim.rlim_max = static_cast<rlim_t>(spec.limits.memory_bytes);
       ::setrlimit(RLIMIT_AS, &lim);
     }
+    if (spec.nice > 0) ::setpriority(PRIO_PROCESS, 0, spec.nice);
     ::execve(argv[0], argv.data(), envp.data());
     const int err = errno;
     ssize_t ignored = ::write(exec_pipe[1], &err, sizeof err);

@@ -19,6 +19,7 @@ struct LaunchSpec {
   std::vector<std::string> argv;    // argv[0] is the executable path
   std::vector<std::string> env;     // extra NAME=VALUE entries on top of the parent's environment
   Limits limits;
+  int nice = 0;                     // > 0: the child's niceness (setpriority), so batch work yields to the server
   std::size_t max_stdout_bytes = 64u << 20;
 };
 

@@ -120,6 +120,7 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   attempt.launch.argv = engine_command(config_.engine, spec_path, attempt.out_dir, ranks, config_.mpi);
   attempt.launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
   attempt.launch.limits = config_.limits;
+  attempt.launch.nice = config_.job_nice;
   LeaseWatcher watcher(store_, claim, config_, stopping);
   const AttemptResult run = run_engine_attempt(launcher_, watcher, writer_, attempt);
   auto cleanup = [&]() { fs::remove_all(dir, ec); };

@@ -44,6 +44,7 @@ struct WorkerConfig {
   double heartbeat_s = 1.0;
   Limits limits{3600.0, 0.0, std::size_t(8) << 30};
   int threads_per_job = 1;     // OMP_NUM_THREADS of the children
+  int job_nice = 0;            // niceness of the children (ccmpd serve/study: --job-nice, default 10)
   double retry_backoff_s = 2.0; // a retried job waits this long before its 2nd attempt, twice that before its 3rd, ...
   MpiLaunch mpi;               // jobs with resources.ranks > 1
 };

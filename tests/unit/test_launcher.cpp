@@ -1,7 +1,10 @@
 // Child processes: exit codes, output capture, progress lines, limits, kill on request.
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
+
 #include <chrono>
+#include <string>
 
 #include "jobs/launcher.hpp"
 
@@ -67,6 +70,18 @@ TEST(Launcher, PassesEnvironment) {
   auto s = sh("echo $OMP_NUM_THREADS");
   s.env = {"OMP_NUM_THREADS=3"};
   EXPECT_EQ(launcher.run(s, rec).out, "3\n");
+}
+
+// Field 19 of /proc/self/stat is the niceness: the child runs at spec.nice, the default leaves
+// it at the parent's.
+TEST(Launcher, RunsTheChildAtItsNiceness) {
+  PosixLauncher launcher(20);
+  Recorder rec;
+  const std::string niceness = "cut -d' ' -f19 /proc/self/stat";
+  auto s = sh(niceness);
+  s.nice = 10;
+  EXPECT_EQ(launcher.run(s, rec).out, "10\n");
+  EXPECT_EQ(launcher.run(sh(niceness), rec).out, std::to_string(::getpriority(PRIO_PROCESS, 0)) + "\n");
 }
 
 TEST(Launcher, WallTimeLimitKillsTheWholeGroup) {

@@ -347,6 +347,31 @@ TEST_F(WorkerTest, NoSpaceWhileStoringTheResultIsRetried) {
   EXPECT_EQ(store->job(other)->status, JobStatus::failed);
 }
 
+// The engine writes its result file itself: a child that exits 1 because its disk is full is
+// retried too, and one that exits 1 for another reason fails at once.
+TEST_F(WorkerTest, AChildWhoseResultFileHitsAFullDiskIsRetried) {
+  config.retry_backoff_s = 0.0;
+  int calls = 0;
+  launcher.behaviour = [&calls](const LaunchSpec&, ChildWatcher&) {
+    if (++calls == 1)
+      return exited(1, "", "ccmpd: cannot write results: HDF5: cannot write zeros (/d/out): No space left on device (ENOSPC)\n");
+    return exited(0, kResult);
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::retried);
+  auto job = store->job(job_id);
+  EXPECT_EQ(job->status, JobStatus::queued);
+  EXPECT_NE(job->error.find("attempt 1 of 3"), std::string::npos) << job->error;
+  EXPECT_NE(job->error.find("No space left on device"), std::string::npos) << job->error;
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+  EXPECT_EQ(calls, 2);
+  const auto other = store->submit_job(NewJob{"h4", {{"scene", "bar1d"}}, "bar1d"}, false).id;
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) {
+    return exited(1, "", "ccmpd: run failed: the system is singular\n");
+  };
+  EXPECT_EQ(run_one(), ExecOutcome::failed);
+  EXPECT_EQ(store->job(other)->status, JobStatus::failed);
+}
+
 // The RLIMIT_AS limit is named only when an allocation failed: the engine's "out of memory" exit
 // or an escaped std::bad_alloc; a SIGKILL or SIGSEGV does not mention it.
 TEST(WorkerFailure, TheMemoryLimitIsNamedOnlyWhenAnAllocationFailed) {
