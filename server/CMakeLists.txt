@@ -18,7 +18,7 @@ add_library(ccmpd_store STATIC store/store.cpp store/h5_result.cpp)
 target_include_directories(ccmpd_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} PRIVATE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(ccmpd_store PUBLIC ccmpd_solver SQLite::SQLite3 PRIVATE ${HDF5_C_LIBRARIES})
 
-add_library(ccmpd_studies STATIC studies/sweep.cpp studies/service.cpp studies/report.cpp)
+add_library(ccmpd_studies STATIC studies/sweep.cpp studies/service.cpp studies/report.cpp studies/crack_figures.cpp)
 target_link_libraries(ccmpd_studies PUBLIC ccmpd_store)
 
 add_library(ccmpd_jobs STATIC jobs/launcher.cpp jobs/attempt.cpp jobs/worker.cpp jobs/slurm_executor.cpp)

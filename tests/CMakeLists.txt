@@ -50,6 +50,7 @@ add_executable(ccmpd_service_tests
   unit/test_store.cpp
   unit/test_sweep.cpp
   unit/test_report.cpp
+  unit/test_trade_off.cpp
   unit/test_worker.cpp
   unit/test_launcher.cpp
   unit/test_h5_result.cpp
@@ -66,6 +67,10 @@ add_test(NAME service_readme_recipes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/se
 add_test(NAME service_ranks_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/ranks_study.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 add_test(NAME service_study_table3 COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_table3.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(service_kill9_recovery service_readme_recipes service_study_table3 PROPERTIES TIMEOUT 300)
+# A tiny switching study (scheme 1, "e_r" at two targets): the report's trade-off against each point's
+# own stored history, the scheme 2 reference of the scheme 1 run, the CSV columns, old summaries.
+add_test(NAME service_study_switching COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/study_switching.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
+set_tests_properties(service_study_switching PROPERTIES TIMEOUT 600 SKIP_RETURN_CODE 77)
 # A three-point bending job through `ccmpd serve` keeps its snapshot fields: the field endpoints, the
 # stored result.h5 (h5py) and its XDMF sidecar (issue 15).
 add_test(NAME service_fields_e2e COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service/fields_e2e.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})

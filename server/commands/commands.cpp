@@ -351,6 +351,15 @@ class Commands final : public ServiceCommands {
       std::fprintf(stderr, "ccmpd: at m = %s the fitted order of sum_F in delta is %s (theory %d)\n",
                    fit["m"].dump().c_str(), fit["slope"].dump().c_str(), fit["theory"].get<int>());
     }
+    if (report.contains("trade_off") && !quiet_) {
+      auto line = [](const char* kind, const json& p) {
+        std::fprintf(stderr, "ccmpd: trade-off %s %s (point %d): e_r after cracking mean %s, max %s; %s PD nodes; %s s\n", kind,
+                     p["label"].get<std::string>().c_str(), p["point"].get<int>(), p["e_r_mean"].dump().c_str(),
+                     p["e_r_max"].dump().c_str(), p["pd_nodes"].dump().c_str(), p["wall_s"].dump().c_str());
+      };
+      for (const auto& p : report["trade_off"]["points"]) line("point", p);
+      for (const auto& r : report["trade_off"]["references"]) line("reference", r);
+    }
     const int ok = report["counts"].value(to_string(JobStatus::succeeded), 0);
     return ok == static_cast<int>(report["points"].size()) ? exit_ok : exit_failed;
   }

@@ -6,6 +6,8 @@
 #include <cstring>
 #include <sstream>
 
+#include "studies/crack_figures.hpp"
+
 namespace ccmpd::server {
 
 json scheme_e_r(const json& history) {
@@ -40,6 +42,8 @@ json summarise_result(const json& r) {
   // e_r_x = 1); the meaningful figure is the e_r of (89)/(91) per typing, from the history.
   if (r.contains("history")) {
     if (json schemes = scheme_e_r(r["history"]); !schemes.is_null()) s["e_r_schemes"] = std::move(schemes);
+    // Once here rather than in every report: the trade-off figures need the whole history.
+    if (json after = crack_figures(r); !after.is_null()) s["e_r_after_cracking"] = std::move(after);
   }
   return s;
 }

@@ -20,7 +20,8 @@ namespace ccmpd::server {
 /// The summary kept in the store and shown in job and study listings: e_r, sum_F, sum_abs_F,
 /// F_analytical, nodes, pd_nodes, horizon, m, dx, gamma, timings; for runs with a per-step history
 /// whose e_r is an object per typing (three_point_bending, brokenshire) also e_r_schemes
-/// (scheme_e_r).
+/// (scheme_e_r) and e_r_after_cracking (crack_figures: e_r after the first broken bond per typing,
+/// final PD nodes, the switching scheme and its re-solve and target counts).
 json summarise_result(const json& result);
 
 /// The e_r of (89) / (91) per typing over a crack run's history: {typing: {"last", "last_step",

@@ -7,6 +7,7 @@
 #include <set>
 #include <sstream>
 
+#include "studies/crack_figures.hpp"
 #include "studies/sweep.hpp"
 
 namespace ccmpd::server {
@@ -71,6 +72,92 @@ std::string num(const json& v) {
   return v.dump();
 }
 
+json value_or_null(const json& j, const char* key) { return j.is_object() && j.contains(key) ? j[key] : json(); }
+
+std::string short_number(double v) {
+  std::ostringstream o;
+  o.precision(3);
+  o << v;
+  return o.str();
+}
+
+/// "scheme 1", "e_r target 0.01", "d2 threshold 0.001": how a point's switching reads in a legend.
+std::string switching_label(const json& f) {
+  const std::string scheme = f.value("scheme", "scheme1");
+  if (scheme == "e_r" && f.contains("e_r_target") && f["e_r_target"].is_number())
+    return "e_r target " + short_number(f["e_r_target"].get<double>());
+  if (scheme == "d2" && f.contains("d2_threshold") && f["d2_threshold"].is_number())
+    return "d2 threshold " + short_number(f["d2_threshold"].get<double>());
+  return scheme == "scheme1" ? "scheme 1" : scheme;
+}
+
+/// A point's figures after cracking for its own typing (and the scheme 2 post-processing), from the
+/// summary's e_r_after_cracking or, for a result stored before the summary had it, its history.
+json after_cracking(const ResultRow& r) {
+  json f = r.summary.contains("e_r_after_cracking") ? r.summary["e_r_after_cracking"] : json();
+  std::string source = "summary";
+  if (!f.is_object()) {
+    f = crack_figures(r.result);
+    source = "history";
+  }
+  if (!f.is_object()) return nullptr;
+  const json typings = f.contains("typings") && f["typings"].is_object() ? f["typings"] : json::object();
+  const std::string typing = f.value("typing", "scheme1");
+  const json own = typings.contains(typing) ? typings[typing] : json::object();
+  json row = {{"scheme", f.value("scheme", "scheme1")}, {"typing", typing}, {"label", switching_label(f)},
+              {"from_step", value_or_null(f, "from_step")}, {"steps", value_or_null(f, "steps")},
+              {"e_r_mean", value_or_null(own, "mean")}, {"e_r_max", value_or_null(own, "max")},
+              {"e_r_max_step", value_or_null(own, "max_step")}, {"pd_nodes", value_or_null(own, "pd_nodes")}};
+  for (const char* k : {"e_r_target", "d2_threshold", "adaptive_solves", "coupled_steps", "target_met_steps", "budget_steps"})
+    if (f.contains(k)) row[k] = f[k];
+  if (typing != "scheme2" && typings.contains("scheme2")) {
+    const json& s2 = typings["scheme2"];
+    row["scheme2"] = {{"e_r_mean", value_or_null(s2, "mean")}, {"e_r_max", value_or_null(s2, "max")},
+                      {"pd_nodes", value_or_null(s2, "pd_nodes")}};
+  }
+  row["source"] = source;
+  return row;
+}
+
+/// The trade-off of the crack points: each point's e_r after cracking against its final PD nodes and
+/// wall time, and the reference points of schemes 1 and 2 (scheme 2: the post-processing typing of a
+/// scheme 1 run, so it comes from that run's history and shares its wall time). Null without crack points.
+json trade_off(const json& rows) {
+  json points = json::array(), refs = json::array();
+  int scheme1_runs = 0;
+  for (const auto& row : rows)
+    if (row.contains("after_cracking") && row["after_cracking"].value("scheme", "") == "scheme1") ++scheme1_runs;
+  bool any = false;
+  for (const auto& row : rows) {
+    if (!row.contains("after_cracking")) continue;
+    any = true;
+    if (row["status"] != to_string(JobStatus::succeeded)) continue;
+    const json& a = row["after_cracking"];
+    json p = {{"point", row["point"]}, {"job", row["job"]}, {"label", a["label"]}, {"scheme", a["scheme"]},
+              {"e_r_mean", a["e_r_mean"]}, {"e_r_max", a["e_r_max"]}, {"pd_nodes", a["pd_nodes"]},
+              {"wall_s", value_or_null(row, "wall_s")}};
+    for (const char* k : {"e_r_target", "d2_threshold", "adaptive_solves", "coupled_steps", "target_met_steps"})
+      if (a.contains(k)) p[k] = a[k];
+    points.push_back(p);
+    if (a["scheme"] != "scheme1") continue;
+    const std::string which = scheme1_runs > 1 ? " (point " + std::to_string(row["point"].get<int>()) + ")" : "";
+    refs.push_back({{"label", "scheme 1" + which}, {"typing", "scheme1"}, {"point", row["point"]}, {"job", row["job"]},
+                    {"e_r_mean", a["e_r_mean"]}, {"e_r_max", a["e_r_max"]}, {"pd_nodes", a["pd_nodes"]},
+                    {"wall_s", value_or_null(row, "wall_s")}});
+    if (a.contains("scheme2"))
+      refs.push_back({{"label", "scheme 2" + which}, {"typing", "scheme2"}, {"point", row["point"]}, {"job", row["job"]},
+                      {"e_r_mean", a["scheme2"]["e_r_mean"]}, {"e_r_max", a["scheme2"]["e_r_max"]},
+                      {"pd_nodes", a["scheme2"]["pd_nodes"]}, {"wall_s", value_or_null(row, "wall_s")},
+                      {"note", "post-processing typing of the scheme 1 run: its wall time is that run's, which solves both typings"}});
+  }
+  if (!any) return nullptr;
+  return {{"what", "e_r of (89)/(91) after cracking (mean and max over the steps from the first broken bond on) of each "
+                   "point's own typing, against its final PD nodes and its wall time; references: schemes 1 and 2 of the "
+                   "scheme 1 points"},
+          {"points", points},
+          {"references", refs}};
+}
+
 }  // namespace
 
 json study_report(const StudyRow& study, const std::vector<StudyPointRow>& points) {
@@ -102,6 +189,7 @@ json study_report(const StudyRow& study, const std::vector<StudyPointRow>& point
       row["max_rss_kb"] = p.result->stats.max_rss_kb;
       if (s.contains("timings") && s["timings"].contains("total_s")) row["solver_total_s"] = s["timings"]["total_s"];
       if (s.contains("sum_F") && s["sum_F"].is_array()) dim = std::max(dim, static_cast<int>(s["sum_F"].size()));
+      if (json a = after_cracking(*p.result); !a.is_null()) row["after_cracking"] = std::move(a);
     }
     rows.push_back(row);
   }
@@ -158,6 +246,7 @@ json study_report(const StudyRow& study, const std::vector<StudyPointRow>& point
     fits.push_back(fit);
   }
   report["convergence"] = fits;
+  if (json t = trade_off(rows); !t.is_null()) report["trade_off"] = std::move(t);
   return report;
 }
 
@@ -172,7 +261,22 @@ std::string report_csv(const json& report) {
   out << ",horizon,m,dx,nodes";
   for (const char* q : {"e_r", "sum_F", "sum_abs_F", "F_analytical"})
     for (int c = 0; c < dim; ++c) out << ',' << q << '_' << axes[c];
-  out << ",wall_s,cpu_s,max_rss_kb\n";
+  out << ",wall_s,cpu_s,max_rss_kb";
+  // Crack points: the switching and the figures after cracking (columns only where some point has them).
+  bool crack = false;
+  for (const auto& row : report["points"]) crack = crack || row.contains("after_cracking");
+  static const std::pair<const char*, const char*> kCrack[] = {
+      {"scheme", "switching_scheme"}, {"e_r_target", "e_r_target"}, {"d2_threshold", "d2_threshold"},
+      {"from_step", "growth_start_step"}, {"steps", "steps_after_cracking"}, {"e_r_mean", "e_r_after_cracking_mean"},
+      {"e_r_max", "e_r_after_cracking_max"}, {"pd_nodes", "pd_nodes_final"}, {"adaptive_solves", "adaptive_solves"},
+      {"target_met_steps", "target_met_steps"}, {"coupled_steps", "coupled_steps"}};
+  static const std::pair<const char*, const char*> kScheme2[] = {
+      {"e_r_mean", "e_r_scheme2_mean"}, {"e_r_max", "e_r_scheme2_max"}, {"pd_nodes", "pd_nodes_scheme2"}};
+  if (crack) {
+    for (const auto& [key, column] : kCrack) out << ',' << column;
+    for (const auto& [key, column] : kScheme2) out << ',' << column;
+  }
+  out << '\n';
   for (const auto& row : report["points"]) {
     out << row["point"].get<int>() << ',' << row["job"].get<std::string>() << ',' << row["status"].get<std::string>();
     for (const auto& k : keys) out << ',' << csv_cell(row["values"].contains(k) ? num(row["values"][k]) : "");
@@ -183,6 +287,12 @@ std::string report_csv(const json& report) {
         out << ',' << (has ? num(row[q][c]) : "");
       }
     for (const char* q : {"wall_s", "cpu_s", "max_rss_kb"}) out << ',' << (row.contains(q) ? num(row[q]) : "");
+    if (crack) {
+      const json a = row.contains("after_cracking") ? row["after_cracking"] : json::object();
+      for (const auto& [key, column] : kCrack) out << ',' << csv_cell(a.contains(key) ? num(a[key]) : "");
+      const json s2 = a.contains("scheme2") ? a["scheme2"] : json::object();
+      for (const auto& [key, column] : kScheme2) out << ',' << (s2.contains(key) ? num(s2[key]) : "");
+    }
     out << '\n';
   }
   for (const auto& fit : report["convergence"]) {
@@ -195,6 +305,11 @@ std::string report_csv(const json& report) {
     out << ", fitted slope " << (fit["slope"].is_null() ? std::string("n/a") : num(fit["slope"])) << " (theory "
         << fit["theory"].get<int>() << ")\n";
   }
+  if (report.contains("trade_off"))
+    for (const auto& ref : report["trade_off"]["references"])
+      out << "# trade-off reference " << ref["label"].get<std::string>() << ": point " << ref["point"].get<int>() << " ("
+          << ref["job"].get<std::string>() << "), e_r after cracking mean " << num(ref["e_r_mean"]) << " max "
+          << num(ref["e_r_max"]) << ", pd_nodes " << num(ref["pd_nodes"]) << ", wall_s " << num(ref["wall_s"]) << "\n";
   return out.str();
 }
 

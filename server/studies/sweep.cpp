@@ -164,6 +164,7 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
   for (std::size_t p = 0; p < count; ++p) {
     SweepPoint point;
     point.values = json::object();
+    point.indices = json::object();
     point.spec = study["base"];
     // product: the last key (in key order) varies fastest; zip: index p in every list.
     std::size_t rest = p;
@@ -175,6 +176,7 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
     for (std::size_t k = 0; k < keys.size(); ++k) {
       const json& value = sweep[keys[k]][index[k]];
       point.values[keys[k]] = value;
+      point.indices[keys[k]] = index[k];
       std::string why;
       if (!apply(point.spec, keys[k], value, why))
         errors.push_back(invalid(sweep_pointer(keys[k]) + "/" + std::to_string(index[k]),
@@ -211,12 +213,10 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
       for (const auto& e : job.errors()) {
         // Name the study's own pointer: the swept value if the error lies under a swept key.
         std::string where = "/base" + e.pointer;
-        for (const auto& [key, value] : points[i].values.items()) {
+        for (const auto& [key, index] : points[i].indices.items()) {
           if (e.pointer == key || e.pointer.rfind(key + "/", 0) == 0) {
-            const auto& list = study["sweep"][key];
-            std::size_t idx = 0;
-            while (idx < list.size() && list[idx] != value) ++idx;
-            where = sweep_pointer(key) + "/" + std::to_string(idx);
+            // The point's own index: a zip sweep repeats values (null in several places, say).
+            where = sweep_pointer(key) + "/" + std::to_string(index.get<std::size_t>());
             break;
           }
         }

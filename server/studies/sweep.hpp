@@ -24,7 +24,8 @@ std::string study_text(const json& study, const char* key, const std::string& fa
 
 /// A point before validation: the swept values and the spec document they give.
 struct SweepPoint {
-  json values;  // {pointer: value}
+  json values;   // {pointer: value}
+  json indices;  // {pointer: index of the value in the sweep's list} (a value may occur more than once)
   json spec;
 };
 

@@ -2,6 +2,8 @@
 // studies in jobs/studies/ expanding to the cases of jobs/bar1d/.
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include "core/json_pointer.hpp"
 #include "service/test_support.hpp"
 #include "scenes/run.hpp"
@@ -195,4 +197,35 @@ TEST(Sweep, AnIndexPastTheEndOfAnArrayIsRefusedNotPadded) {
   auto appended = expand_sweep(json{{"base", case_e()}, {"sweep", {{"/pd_region/min/1", {7}}}}}, 100);
   ASSERT_TRUE(appended);
   EXPECT_EQ((*appended)[0].spec["pd_region"]["min"], json::array({10, 7}));
+}
+
+TEST(SwitchingStudy, SweepsTheSchemeAndItsTargetsInOneZip) {
+  const json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/three_point_bending_switching.json"));
+  auto points = expand_sweep(study);
+  ASSERT_TRUE(points.ok()) << format_errors(points.errors());
+  const auto& scheme = study["sweep"]["/switching/scheme"];
+  ASSERT_EQ(points->size(), scheme.size());
+  for (std::size_t i = 0; i < points->size(); ++i) {
+    const json& sw = (*points)[i].spec["switching"];
+    EXPECT_EQ(sw["scheme"], scheme[i]);
+    // A null in the sweep removes the key: each point carries only what its scheme reads.
+    EXPECT_EQ(sw.contains("e_r_target"), sw["scheme"] == "e_r") << sw.dump();
+    EXPECT_EQ(sw.contains("d2_threshold"), sw["scheme"] == "d2") << sw.dump();
+    EXPECT_EQ((*points)[i].indices["/switching/scheme"], i);
+  }
+  auto prepared = prepare_study(study);
+  ASSERT_TRUE(prepared.ok()) << format_errors(prepared.errors());
+  std::set<std::string> hashes;
+  for (const auto& p : prepared->points) hashes.insert(p.job.spec_hash);
+  EXPECT_EQ(hashes.size(), scheme.size());  // one job per point: no two points are the same spec
+}
+
+TEST(SwitchingStudy, AnInvalidPointNamesItsOwnIndexWhereAValueRepeats) {
+  // The target is null (removed) at points 0 and 2; point 2 is an "e_r" run without a target.
+  json study = ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/three_point_bending_switching.json"));
+  study["sweep"] = {{"/switching/scheme", {"scheme1", "e_r", "e_r"}}, {"/switching/e_r_target", {nullptr, 1e-2, nullptr}}};
+  auto prepared = prepare_study(study);
+  ASSERT_FALSE(prepared.ok());
+  EXPECT_TRUE(names(prepared.errors(), "/sweep/~1switching~1e_r_target/2")) << format_errors(prepared.errors());
+  EXPECT_FALSE(names(prepared.errors(), "/sweep/~1switching~1e_r_target/0")) << format_errors(prepared.errors());
 }
