@@ -196,6 +196,7 @@
       }))));
 
     plots.replaceChildren();
+    if (rep.trade_off) tradeOffCard(plots, rep.trade_off);
     const ok = rep.points.filter((p) => p.status === 'succeeded' && Array.isArray(p.e_r));
     if (!ok.length) { plots.appendChild(h('p', {class: 'muted'}, 'Plots appear as points finish.')); return; }
     const erSeries = (groupOf, xOf, groupName) => {
@@ -213,6 +214,12 @@
       return out;
     };
     const resolution = keys.some((k) => RESOLUTION_KEYS.includes(k));
+    if (rep.trade_off) {
+      // Crack runs: the per-component e_r of the final reactions is degenerate (e_r_x = 1 from one
+      // pinned x dof); the trade-off above and the per-step e_r per typing below say what matters.
+      historyPlot(plots, ok.map((p) => ({label: `p${p.point}`, history: histories[p.job] || []})));
+      return;
+    }
     if (resolution) {
       Plot.plot(plots, {id: 'plot-er-delta', title: 'e_r against δ', xlabel: 'δ', ylabel: 'e_r', xlog: true, ylog: true,
         series: erSeries((p) => p.m, (p) => p.horizon, (m) => `m = ${fmt(m)}`)});
@@ -231,6 +238,94 @@
       series: Array.from({length: dim}, (_, c) => ({name: dim > 1 ? `e_r_${AXES[c]}` : '', mode: 'points',
         points: ok.map((p) => ({x: p.wall_s, y: p.e_r[c], label: `point ${p.point}`}))}))});
     historyPlot(plots, ok.map((p) => ({label: `p${p.point}`, history: histories[p.job] || []})));
+  }
+
+  // ---------- the e_r trade-off of a switching study (crack scenes) ----------
+  // The report's trade_off: e_r after cracking of each point's own typing (the mean over the steps
+  // from the first broken bond on; the whisker reaches the max) against its final PD nodes and its
+  // wall time. One marker per adaptive point, labelled by scheme and target; the scheme 1 and scheme 2
+  // typings of the scheme 1 runs as distinct reference markers. Drawn with plotly.js where the build
+  // has it, otherwise as SVG (plot.js) under a notice.
+  const TRADE = {
+    points: {name: 'adaptive points', symbol: 'circle', color: '#1f77b4', size: 10},
+    scheme1: {name: 'scheme 1 (reference)', symbol: 'square', color: '#d62728', size: 13},
+    scheme2: {name: 'scheme 2 (reference)', symbol: 'diamond', color: '#ff7f0e', size: 14},
+  };
+  const TRADE_AXES = [['pd_nodes', 'final PD nodes', 'trade-off-pd'], ['wall_s', 'wall time [s]', 'trade-off-wall']];
+
+  // Points a log e_r axis can show: e_r > 0 and a finite x (PD nodes, wall s).
+  function tradeOffGroups(t) {
+    const shown = (p) => typeof p.e_r_mean === 'number' && p.e_r_mean > 0 && Number.isFinite(p.pd_nodes) && Number.isFinite(p.wall_s);
+    const refs = (t.references || []).filter(shown);
+    return {
+      points: (t.points || []).filter((p) => p.scheme !== 'scheme1' && shown(p)).map((p) => Object.assign({text: `p${p.point} ${p.label}`}, p)),
+      scheme1: refs.filter((r) => r.typing === 'scheme1').map((r) => Object.assign({text: r.label}, r)),
+      scheme2: refs.filter((r) => r.typing === 'scheme2').map((r) => Object.assign({text: r.label}, r)),
+    };
+  }
+
+  function tradeOffCard(container, t) {
+    const groups = tradeOffGroups(t);
+    const rows = [...(t.points || []).map((p) => ({kind: 'point', ...p})), ...(t.references || []).map((r) => ({kind: 'reference', ...r}))];
+    const card = h('div', {class: 'card trade-off', id: 'trade-off', 'data-points': String(groups.points.length),
+      'data-references': String(groups.scheme1.length + groups.scheme2.length)},
+      h('h3', {}, 'Trade-off: e_r after cracking against PD nodes and run time'),
+      h('table', {class: 'list', id: 'trade-off-table'},
+        h('thead', {}, h('tr', {}, ['', 'point', 'job', 'scheme / typing', 'e_r mean', 'e_r max', 'PD nodes', 're-solves', 'target met', 'wall s']
+          .map((c) => h('th', {}, c)))),
+        h('tbody', {}, rows.map((r) => h('tr', {'data-kind': r.kind, 'data-point': r.point, 'data-typing': r.typing || r.scheme},
+          h('td', {}, r.kind === 'reference' ? h('span', {class: 'badge'}, 'reference') : ''),
+          h('td', {class: 'num'}, r.point), h('td', {}, jobLink(r.job)), h('td', {}, r.label),
+          h('td', {class: 'num'}, fmt(r.e_r_mean)), h('td', {class: 'num'}, fmt(r.e_r_max)), h('td', {class: 'num'}, fmt(r.pd_nodes)),
+          h('td', {class: 'num'}, r.adaptive_solves !== undefined ? fmt(r.adaptive_solves) : ''),
+          h('td', {class: 'num'}, r.target_met_steps !== undefined ? `${r.target_met_steps} / ${r.coupled_steps}` : ''),
+          h('td', {class: 'num', title: r.note || null}, fmt(r.wall_s) + (r.note ? ' *' : '')))))),
+      h('p', {class: 'small muted'}, t.what || '', (t.references || []).some((r) => r.note) ? ' · * the scheme 1 run\'s wall time: it solves both typings' : ''));
+    const figs = h('div', {class: 'plots', id: 'trade-off-plots'});
+    card.appendChild(figs);
+    container.appendChild(card);
+    const lib = window.Fields && window.Fields.loadPlotly ? window.Fields.loadPlotly() : Promise.resolve(false);
+    lib.then((have) => {
+      if (!card.isConnected) return;  // redrawn meanwhile
+      if (have) {
+        for (const [key, title, id] of TRADE_AXES) {
+          const el = h('div', {class: 'fieldmap tradeplot', id});
+          figs.appendChild(el);
+          tradeOffPlotly(el, groups, key, title).then(() => { el.dataset.drawn = 'plotly'; });
+        }
+        return;
+      }
+      card.insertBefore(h('div', {class: 'notice', id: 'trade-off-nolib'},
+        'The interactive trade-off plots need plotly.js (served as vendor/plotly.min.js), which this build of ccmpd does not include ',
+        '(`npm ci` in web-static/vendor, then rebuild; docs/dashboard.md): drawn as static SVG plots without labels instead.'), figs);
+      for (const [key, title, id] of TRADE_AXES)
+        Plot.plot(figs, {id, title: `e_r after cracking against ${title}`, xlabel: title, ylabel: 'e_r after cracking', ylog: true,
+          series: Object.entries(TRADE).map(([g, st]) => ({name: st.name, mode: 'points', color: st.color,
+            points: groups[g].map((p) => ({x: p[key], y: p.e_r_mean, label: p.text}))}))}).dataset.drawn = 'svg';
+    });
+    return card;
+  }
+
+  function tradeOffPlotly(el, groups, key, title) {
+    const traces = Object.entries(TRADE).filter(([g]) => groups[g].length).map(([g, st]) => {
+      const items = groups[g];
+      return {type: 'scatter', mode: 'markers+text', name: st.name, meta: g, x: items.map((p) => p[key]), y: items.map((p) => p.e_r_mean),
+        text: items.map((p) => p.text), textposition: 'top right', textfont: {size: 11, color: st.color}, cliponaxis: false,
+        marker: {symbol: st.symbol, size: st.size, color: st.color, line: {color: '#fff', width: 1}},
+        error_y: {type: 'data', symmetric: false, array: items.map((p) => (typeof p.e_r_max === 'number' ? Math.max(0, p.e_r_max - p.e_r_mean) : 0)),
+          arrayminus: items.map(() => 0), color: st.color, thickness: 1.2, width: 4},
+        customdata: items.map((p) => [p.e_r_max, p.job]),
+        hovertemplate: `%{text}<br>e_r mean %{y:.3g}, max %{customdata[0]:.3g}<br>${title} %{x}<br>%{customdata[1]}<extra></extra>`};
+    });
+    el.dataset.traces = traces.map((t) => `${t.meta}:${t.x.length}`).join(' ');
+    // Room on the right for the labels, which plotly's autorange does not count.
+    const xs = traces.flatMap((t) => t.x);
+    const lo = Math.min(...xs), hi = Math.max(...xs), span = hi - lo || Math.abs(hi) * 0.2 || 1;
+    return Plotly.react(el, traces, {
+      title: {text: `e_r after cracking against ${title}`, font: {size: 14}}, width: 600, height: 400,
+      margin: {l: 70, r: 30, t: 40, b: 50}, xaxis: {title: {text: title}, zeroline: false, range: [lo - 0.1 * span, hi + 0.35 * span]},
+      yaxis: {title: {text: 'e_r after cracking (mean; whisker: max)'}, type: 'log'},
+      legend: {orientation: 'h', y: -0.2}, showlegend: true}, {displaylogo: false, responsive: false});
   }
 
   // |ΣF| against δ at fixed m with the report's least-squares line and the theory's slope.
@@ -259,13 +354,14 @@
     fig.dataset.theory = fits.map((f) => f.theory).join(' ');
   }
 
-  // Per-step e_r (scheme 1 and scheme 2) of crack runs.
+  // Per-step e_r of crack runs: scheme 1 and scheme 2, and the run's own typing of an adaptive run
+  // ("adaptive" for switching.scheme "e_r", "d2").
   function historyPlot(container, runs, id) {
     const series = [];
     for (const r of runs) {
       const steps = r.history.filter((s) => s && s.e_r && typeof s.e_r === 'object');
       if (!steps.length) continue;
-      for (const scheme of ['scheme1', 'scheme2']) {
+      for (const scheme of ['scheme1', 'scheme2', 'adaptive', 'd2']) {
         const pts = steps.filter((s) => typeof s.e_r[scheme] === 'number').map((s) => ({x: s.step, y: s.e_r[scheme], label: `${r.label} step ${s.step}`}));
         if (pts.length) series.push({name: `${r.label ? r.label + ' ' : ''}${scheme}`, mode: 'both', points: pts, dash: scheme === 'scheme2' ? '4 3' : null});
       }

@@ -49,7 +49,8 @@
     return {shape: f.shape || [f.data.length], data: f.data, nodes: Array.isArray(f.nodes) ? f.nodes : null};
   }
 
-  // plotly.js (≈ 4.8 MB) is loaded only when a job view has fields to draw, once per page.
+  // plotly.js (≈ 4.8 MB) is loaded only when a view has something to draw with it (a job view's fields,
+  // a study's trade-off), once per page.
   let plotlyLoading = null;
   function loadPlotly() {
     if (window.Plotly && typeof window.Plotly.react === 'function') return Promise.resolve(true);
@@ -418,5 +419,5 @@
         camera: {eye: {x: 1.1, y: -1.6, z: 1.0}}}}, CONFIG);
   }
 
-  window.Fields = {card, loadDisplacementPlot, crackTipPlot};
+  window.Fields = {card, loadDisplacementPlot, crackTipPlot, loadPlotly};
 })();

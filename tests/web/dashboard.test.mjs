@@ -15,8 +15,9 @@ const STUDY = process.env.STUDY;
 const PLATE = process.env.PLATE_JOB;
 const CRACK = process.env.CRACK_JOB;
 const BROKEN = process.env.BROKEN_JOB;  // a tiny brokenshire run (3D) with snapshots
+const SWITCHING = process.env.SWITCHING_STUDY;  // scheme 1 and "e_r" points of a small crack spec
 const SHOTS = process.env.SCREENSHOTS || os.tmpdir();
-assert.ok(BASE && SRC && STUDY && PLATE && CRACK && BROKEN, 'run through tests/web/run.sh');
+assert.ok(BASE && SRC && STUDY && PLATE && CRACK && BROKEN && SWITCHING, 'run through tests/web/run.sh');
 
 const api = async (p, opts) => {
   const r = await fetch(BASE + p, opts);
@@ -121,6 +122,72 @@ describe('ccmpd dashboard', () => {
     assert.equal(Buffer.from(await h5.arrayBuffer()).subarray(1, 4).toString(), 'HDF');
 
     await page.screenshot({path: path.join(SHOTS, 'study.png'), fullPage: true});
+  });
+
+  // ---------- the e_r trade-off of a switching study ----------
+  // What the view must draw, from the report: the adaptive points (not scheme 1: it is the
+  // reference) and the two reference points, where e_r after cracking is positive.
+  const tradeOffExpected = async () => {
+    const {body: rep} = await api(`/v1/studies/${SWITCHING}/report`);
+    assert.equal(rep.counts.succeeded, rep.points.length, 'every switching point succeeded');
+    const t = rep.trade_off;
+    assert.ok(t, 'the report has a trade_off section');
+    const shown = (p) => p.e_r_mean > 0;
+    const points = t.points.filter((p) => p.scheme !== 'scheme1' && shown(p));
+    const refs = (typing) => t.references.filter((r) => r.typing === typing && shown(r));
+    assert.ok(points.length >= 2, 'two "e_r" points');
+    assert.equal(refs('scheme1').length, 1);
+    assert.equal(refs('scheme2').length, 1);
+    return {t, groups: {points, scheme1: refs('scheme1'), scheme2: refs('scheme2')}};
+  };
+
+  it('switching study: the trade-off plots e_r after cracking against PD nodes and wall time', async (t) => {
+    const {t: trade, groups} = await tradeOffExpected();
+    await page.goto(`${BASE}/#/study/${SWITCHING}`);
+    await page.locator('#trade-off-table').waitFor();
+    assert.equal(await page.locator('#trade-off-table tbody tr').count(), trade.points.length + trade.references.length);
+    assert.equal(await page.locator('#trade-off-table tr[data-kind="reference"]').count(), trade.references.length);
+    if (!(await plotlyBuiltIn())) {
+      await page.locator('#trade-off-nolib').waitFor();
+      t.skip('this build has no plotly.js: the SVG fallback is checked below');
+      return;
+    }
+    for (const [id, key] of [['trade-off-pd', 'pd_nodes'], ['trade-off-wall', 'wall_s']]) {
+      await page.locator(`#${id}[data-drawn="plotly"]`).waitFor({timeout: 30000});
+      // One trace per group, holding exactly the report's numbers; plotly drew one marker for each.
+      const traces = await page.locator(`#${id}`).evaluate((gd) => gd.data.map((d) => ({meta: d.meta, x: d.x, y: d.y, text: d.text})));
+      assert.deepEqual(traces.map((d) => d.meta), ['points', 'scheme1', 'scheme2'], id);
+      for (const d of traces) {
+        const want = groups[d.meta];
+        assert.deepEqual(d.x, want.map((p) => p[key]), `${id} ${d.meta} x`);
+        assert.deepEqual(d.y, want.map((p) => p.e_r_mean), `${id} ${d.meta} y`);
+        for (const [i, p] of want.entries()) assert.ok(d.text[i].includes(p.label), `${id}: label ${d.text[i]} names ${p.label}`);
+      }
+      const total = groups.points.length + groups.scheme1.length + groups.scheme2.length;
+      assert.equal(await page.locator(`#${id} .scatterlayer .trace .points path.point`).count(), total, `${id}: markers drawn`);
+      assert.equal(await page.locator(`#${id}`).evaluate((gd) => gd.layout.yaxis.type), 'log');
+    }
+    await page.locator('#trade-off').screenshot({path: path.join(SHOTS, 'tradeoff.png')});
+  });
+
+  it('switching study without plotly.js: a notice and the same points as SVG', async () => {
+    const {groups} = await tradeOffExpected();
+    const block = (route) => route.fulfill({status: 404, contentType: 'application/problem+json', body: '{"status":404}'});
+    await page.route(`${BASE}/vendor/plotly.min.js`, block);
+    await page.goto(`${BASE}/#/study/${SWITCHING}`);
+    await page.reload();
+    await page.locator('#trade-off-nolib').waitFor();
+    assert.ok((await page.locator('#trade-off-nolib').textContent()).includes('plotly.js'));
+    for (const id of ['trade-off-pd', 'trade-off-wall']) {
+      await page.locator(`#${id} svg`).waitFor();
+      for (const [g, name] of [['points', 'adaptive points'], ['scheme1', 'scheme 1 (reference)'], ['scheme2', 'scheme 2 (reference)']])
+        assert.equal(await page.locator(`#${id} g.series[data-name="${name}"] circle.pt`).count(), groups[g].length, `${id} ${g}`);
+    }
+    // Larger PD nodes further right: the points sit where the report says.
+    const xs = await page.locator('#trade-off-pd g.series[data-name="adaptive points"] circle.pt').evaluateAll((cs) => cs.map((c) => Number(c.getAttribute('cx'))));
+    const order = groups.points.map((p, i) => [p.pd_nodes, xs[i]]).sort((a, b) => a[0] - b[0]);
+    for (let i = 1; i < order.length; i++) assert.ok(order[i][0] === order[i - 1][0] || order[i][1] > order[i - 1][1], JSON.stringify(order));
+    await page.unroute(`${BASE}/vendor/plotly.min.js`, block);
   });
 
   it('job view: resolved spec, result and the out-of-balance map of a plate2d run', async () => {

@@ -2,8 +2,9 @@
 # Dashboard test in a real headless browser (issue 6): Debian's chromium driven by playwright-core.
 #   tests/web/run.sh CCMPD_BINARY SOURCE_DIR [SCREENSHOT_DIR]
 # Starts `ccmpd serve` on 127.0.0.1 with an ephemeral port and a temporary data dir, runs the
-# table 3 study (1D, fast), a plate2d job and a small crack run to completion through the API,
-# then drives the dashboard (tests/web/dashboard.test.mjs). Screenshots go to SCREENSHOT_DIR
+# table 3 study (1D, fast), a plate2d job, a small crack run and a small switching study (the
+# trade-off view) to completion through the API, then drives the dashboard
+# (tests/web/dashboard.test.mjs). Screenshots go to SCREENSHOT_DIR
 # (default: a temporary dir); CCMPD_UPDATE_SCREENSHOT=1 also copies the study view to
 # docs/dashboard.png. Exits 77 (skipped) when node, npm or chromium are missing.
 set -euo pipefail
@@ -47,7 +48,16 @@ study=$(post /v1/studies "$src/jobs/studies/table3.json")
 plate=$(post /v1/jobs "$src/jobs/plate2d/case_I.json")
 crack=$(post /v1/jobs "$here/specs/crack_small.json")
 broken=$(post /v1/jobs "$src/tests/specs/brokenshire_tiny.json")
-echo "web: study $study, plate2d job $plate, crack job $crack, brokenshire job $broken"
+# A small switching study (scheme 1 and "e_r" at two targets) for the trade-off view.
+python3 - "$src/tests/specs/three_point_bending_small.json" "$tmp/switching.json" <<'PY'
+import json, sys
+base = json.load(open(sys.argv[1]))
+json.dump({"name": "switching_small", "base": base, "mode": "zip",
+           "sweep": {"/switching/scheme": ["scheme1", "e_r", "e_r"], "/switching/e_r_target": [None, 1.5e-2, 1e-2],
+                     "/switching/centres": [None, 8, 8]}}, open(sys.argv[2], "w"))
+PY
+switching=$(post /v1/studies "$tmp/switching.json")
+echo "web: study $study, plate2d job $plate, crack job $crack, brokenshire job $broken, switching study $switching"
 wait_final() {  # wait_final PATH KEY: until the document's status is final or done is true
   for _ in $(seq 1 600); do
     if curl -sS "$base$1" | python3 -c '
@@ -62,19 +72,20 @@ wait_final "/v1/studies/$study"
 wait_final "/v1/jobs/$plate"
 wait_final "/v1/jobs/$crack"
 wait_final "/v1/jobs/$broken"
+wait_final "/v1/studies/$switching"
 
 # The same crack run straight from the engine (ccmpd run): its per-step history feeds the history-plot
 # check while the service cannot run three_point_bending specs (see docs/dashboard.md).
 "$bin" run "$here/specs/crack_small.json" >"$tmp/crack_result.json" 2>"$tmp/crack_run.log" || { cat "$tmp/crack_run.log"; exit 1; }
 
 status=0
-CRACK_RESULT="$tmp/crack_result.json" BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" BROKEN_JOB="$broken" SCREENSHOTS="$shots" \
+CRACK_RESULT="$tmp/crack_result.json" BASE_URL="$base" SOURCE_DIR="$src" STUDY="$study" PLATE_JOB="$plate" CRACK_JOB="$crack" BROKEN_JOB="$broken" SWITCHING_STUDY="$switching" SCREENSHOTS="$shots" \
   CHROMIUM="$chromium_bin" node "$here/dashboard.test.mjs" || status=$?
 if [ "$status" -eq 0 ] && [ "${CCMPD_UPDATE_SCREENSHOT:-0}" = "1" ]; then
   cp "$shots/study.png" "$src/docs/dashboard.png"
   echo "web: wrote $src/docs/dashboard.png"
   # The field views (issue 15), where this build has plotly.js.
-  for f in field-damage field-node-type field-D2 field-3d fields-2d fields-3d fields-nolib; do
+  for f in field-damage field-node-type field-D2 field-3d fields-2d fields-3d fields-nolib tradeoff; do
     if [ -f "$shots/$f.png" ]; then cp "$shots/$f.png" "$src/docs/dashboard-$f.png"; echo "web: wrote $src/docs/dashboard-$f.png"; fi
   done
 fi
