@@ -3,9 +3,10 @@
 // requests, p50/p99/max latency and the requests that timed out (no answer within 2 s).
 //
 //   ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads N]
+//                            [--workers 1] [--job-nice 10]
 //
-// The server is started as a child on a temporary data directory (one worker, which runs table 3
-// with a finer grid, so that the study is running throughout).
+// The server is started as a child on a temporary data directory (--workers jobs at once, each
+// table 3 point on a finer grid, so that the study is running throughout).
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 #include <signal.h>
@@ -83,13 +84,15 @@ Figures poll(int port, const std::string& path, int pollers, double seconds, boo
 
 int main(int argc, char** argv) {
   std::string binary = argc > 1 && argv[1][0] != '-' ? argv[1] : std::string(CCMPD_BINARY);
-  int pollers = 50, threads = 64;
+  int pollers = 50, threads = 64, workers = 1, job_nice = 10;
   double seconds = 10;
   for (int i = 1; i + 1 < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--pollers") pollers = std::atoi(argv[++i]);
     else if (a == "--seconds") seconds = std::atof(argv[++i]);
     else if (a == "--http-threads") threads = std::atoi(argv[++i]);
+    else if (a == "--workers") workers = std::atoi(argv[++i]);
+    else if (a == "--job-nice") job_nice = std::atoi(argv[++i]);
   }
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccmpd-load-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
@@ -97,9 +100,9 @@ int main(int argc, char** argv) {
   const pid_t server = ::fork();
   if (server == 0) {
     std::freopen((dir / "server.log").c_str(), "w", stderr);
-    const std::string t = std::to_string(threads);
+    const std::string t = std::to_string(threads), w = std::to_string(workers), n = std::to_string(job_nice);
     ::execl(binary.c_str(), binary.c_str(), "serve", "--data", (dir / "data").c_str(), "--port", "0", "--port-file", port_file.c_str(),
-            "--workers", "1", "--http-threads", t.c_str(), static_cast<char*>(nullptr));
+            "--workers", w.c_str(), "--http-threads", t.c_str(), "--job-nice", n.c_str(), static_cast<char*>(nullptr));
     ::_exit(127);
   }
   int port = 0;
@@ -113,12 +116,19 @@ int main(int argc, char** argv) {
     ::kill(server, SIGKILL);
     return 1;
   }
-  // Table 3 at a 20000x finer grid: the worker is busy for the whole measurement.
+  // Table 3's case (e) on fine grids.
   std::ifstream study_file(std::string(CCMPD_SOURCE_DIR) + "/jobs/studies/table3.json");
   std::stringstream text;
   text << study_file.rdbuf();
   json study = json::parse(text.str());
-  for (auto& dx : study["sweep"]["/grid/dx"]) dx = dx.get<double>() / 20000.0;
+  // 200 points at dx about 1/20000 (each a second or two of work): the workers are busy for the
+  // whole measurement, however many there are.
+  json dxs = json::array(), ms = json::array();
+  for (int i = 0; i < 200; ++i) {
+    dxs.push_back((1.0 + i / 1000.0) / 20000.0);
+    ms.push_back(3);
+  }
+  study["sweep"] = {{"/grid/dx", dxs}, {"/m", ms}};
   httplib::Client c("127.0.0.1", port);
   auto r = c.Post("/v1/studies", study.dump(), "application/json");
   if (!r || r->status != 202) {
@@ -126,10 +136,11 @@ int main(int argc, char** argv) {
     ::kill(server, SIGKILL);
     return 1;
   }
-  const std::string path = r->get_header_value("Location");
+  // Pollers read the first page of the study (its counts are always whole), as the dashboard does.
+  const std::string path = r->get_header_value("Location") + "?limit=20";
   std::this_thread::sleep_for(std::chrono::seconds(1));
-  std::printf("server: --http-threads %d, 1 worker running %s; %d pollers, %.0f s each, 10 GETs/s per poller, 2 s time-out\n",
-              threads, path.c_str(), pollers, seconds);
+  std::printf("server: --http-threads %d, %d worker(s) at --job-nice %d running %s; %d pollers, %.0f s each, 10 GETs/s per poller, 2 s time-out\n",
+              threads, workers, job_nice, path.c_str(), pollers, seconds);
   std::printf("%-22s %9s %9s %9s %9s %9s %7s\n", "connections", "requests", "p50 ms", "p99 ms", "max ms", "timeouts", "errors");
   for (const bool keep_alive : {true, false}) {
     const Figures f = poll(port, path, pollers, seconds, keep_alive);
