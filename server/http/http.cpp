@@ -520,8 +520,7 @@ struct HttpService::Impl {
       if (on_submit) on_submit();
       const std::string ref = study_ref(submitted->id);
       res.set_header("Location", "/v1/studies/" + ref);
-      const auto points = store.study_points(submitted->id);
-      send_json(res, 202, {{"id", ref}, {"status", "submitted"}, {"points", points.size()}, {"existing", submitted->existing}});
+      send_json(res, 202, {{"id", ref}, {"status", "submitted"}, {"points", submitted->points}, {"existing", submitted->existing}});
     });
 
     server.Get(R"(/v1/studies/([^/]+))", [this](const Request& req, Response& res) {

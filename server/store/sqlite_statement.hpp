@@ -36,6 +36,12 @@ class Stmt {
     return *this;
   }
   Stmt& bind_null(int i) { check(sqlite3_bind_null(st_, i)); return *this; }
+  /// Rewinds the statement and clears its bindings, so that one prepared statement serves a loop.
+  Stmt& reset() {
+    sqlite3_reset(st_);
+    sqlite3_clear_bindings(st_);
+    return *this;
+  }
 
   /// True while a row is available.
   bool step() {

@@ -70,31 +70,43 @@ StudyRow read_study(const Stmt& s) {
   return r;
 }
 
+// Every column of a job but its spec (kJobColumnCount of them): listings never read the spec.
 constexpr const char* kJobColumns =
-    "j.id, j.spec_hash, j.spec, j.scene, j.status, j.attempts, j.max_attempts, j.progress, j.stage, j.error, "
+    "j.id, j.spec_hash, j.scene, j.status, j.attempts, j.max_attempts, j.progress, j.stage, j.error, "
     "j.lease_owner, j.lease_expires, j.created_at, j.started_at, j.finished_at";
+constexpr int kJobColumnCount = 14;
+
+// A job's spec: the spec column, and the doc of its base (NULL for a job stored in full).
+constexpr const char* kSpecColumns = "j.spec, b.doc";
+constexpr const char* kSpecJoin = " LEFT JOIN spec_bases b ON b.id = j.spec_base";
 
 JobRow read_job(const Stmt& s, int c0 = 0) {
   JobRow r;
   r.id = s.i64(c0 + 0);
   r.spec_hash = s.text(c0 + 1);
-  r.spec = s.js(c0 + 2);
-  r.scene = s.text(c0 + 3);
-  const std::string status = s.text(c0 + 4);
+  r.scene = s.text(c0 + 2);
+  const std::string status = s.text(c0 + 3);
   const auto parsed = parse_job_status(status);
   if (!parsed) throw std::runtime_error("sqlite: job " + std::to_string(r.id) + " has the unknown status '" + status + "'");
   r.status = *parsed;
-  r.attempts = static_cast<int>(s.i64(c0 + 5));
-  r.max_attempts = static_cast<int>(s.i64(c0 + 6));
-  r.progress = s.f64(c0 + 7);
-  r.stage = s.text(c0 + 8);
-  r.error = s.text(c0 + 9);
-  r.lease_owner = s.text(c0 + 10);
-  r.lease_expires = s.f64(c0 + 11);
-  r.created_at = s.f64(c0 + 12);
-  r.started_at = s.f64(c0 + 13);
-  r.finished_at = s.f64(c0 + 14);
+  r.attempts = static_cast<int>(s.i64(c0 + 4));
+  r.max_attempts = static_cast<int>(s.i64(c0 + 5));
+  r.progress = s.f64(c0 + 6);
+  r.stage = s.text(c0 + 7);
+  r.error = s.text(c0 + 8);
+  r.lease_owner = s.text(c0 + 9);
+  r.lease_expires = s.f64(c0 + 10);
+  r.created_at = s.f64(c0 + 11);
+  r.started_at = s.f64(c0 + 12);
+  r.finished_at = s.f64(c0 + 13);
   return r;
+}
+
+// The resolved spec from the kSpecColumns at c0: the spec itself, or the patch applied to the base.
+json read_spec(const Stmt& s, int c0) {
+  json spec = s.js(c0);
+  if (s.is_null(c0 + 1)) return spec;
+  return s.js(c0 + 1).patch(spec);
 }
 
 constexpr const char* kResultColumns =
@@ -225,7 +237,22 @@ void Store::migrate() {
     while (cols.step()) has_cancelled_at = has_cancelled_at || cols.text(0) == "cancelled_at";
   }
   if (!has_cancelled_at) exec_sql(db_, "ALTER TABLE studies ADD COLUMN cancelled_at REAL NOT NULL DEFAULT 0");
-  exec_sql(db_, "UPDATE meta SET value = '2' WHERE key = 'schema_version'");
+  // Schema 3: a study's base spec stored once (spec_bases); a job with spec_base set holds in
+  // jobs.spec the RFC 6902 patch from that base to its resolved spec. Older rows (spec_base NULL)
+  // keep their full spec, which is read as it is.
+  exec_sql(db_, R"sql(
+    CREATE TABLE IF NOT EXISTS spec_bases(
+      id INTEGER PRIMARY KEY AUTOINCREMENT,
+      hash TEXT NOT NULL UNIQUE,
+      doc TEXT NOT NULL);
+  )sql");
+  bool has_spec_base = false;
+  {
+    Stmt cols(db_, "SELECT name FROM pragma_table_info('jobs')");
+    while (cols.step()) has_spec_base = has_spec_base || cols.text(0) == "spec_base";
+  }
+  if (!has_spec_base) exec_sql(db_, "ALTER TABLE jobs ADD COLUMN spec_base INTEGER REFERENCES spec_bases(id)");
+  exec_sql(db_, "UPDATE meta SET value = '3' WHERE key = 'schema_version'");
   tx.commit();
 }
 
@@ -239,21 +266,52 @@ bool Store::healthy() {
   }
 }
 
-std::optional<std::int64_t> Store::live_job_by_hash(const std::string& hash) {
-  Stmt s(db_,
-         "SELECT id FROM jobs WHERE spec_hash = ?1 AND status IN ('queued','running','succeeded') "
-         "ORDER BY (status = 'succeeded') DESC, id DESC LIMIT 1");
-  s.bind(1, hash);
-  if (s.step()) return s.i64(0);
+namespace {
+
+constexpr const char* kLiveJobByHash =
+    "SELECT id FROM jobs WHERE spec_hash = ?1 AND status IN ('queued','running','succeeded') "
+    "ORDER BY (status = 'succeeded') DESC, id DESC LIMIT 1";
+constexpr const char* kInsertJob =
+    "INSERT INTO jobs(spec_hash, spec, spec_base, scene, status, max_attempts, created_at) "
+    "VALUES(?1, ?2, ?3, ?4, 'queued', ?5, ?6)";
+
+std::optional<std::int64_t> live_job(Stmt& find, const std::string& hash) {
+  find.reset().bind(1, hash);
+  if (find.step()) return find.i64(0);
   return std::nullopt;
 }
 
-std::int64_t Store::insert_job(const NewJob& job, int max_attempts) {
-  Stmt s(db_,
-         "INSERT INTO jobs(spec_hash, spec, scene, status, max_attempts, created_at) VALUES(?1, ?2, ?3, 'queued', ?4, ?5)");
-  s.bind(1, job.spec_hash).bind(2, job.spec.dump()).bind(3, job.scene).bind(4, max_attempts).bind(5, clock_.now());
-  s.exec();
-  return sqlite3_last_insert_rowid(db_);
+std::int64_t insert_job_row(sqlite3* db, Stmt& insert, const std::string& spec_hash, const std::string& spec_text,
+                            std::optional<std::int64_t> base, const std::string& scene, int max_attempts, double now) {
+  insert.reset().bind(1, spec_hash).bind(2, spec_text).bind(4, scene).bind(5, max_attempts).bind(6, now);
+  if (base) insert.bind(3, *base);
+  insert.exec();
+  return sqlite3_last_insert_rowid(db);
+}
+
+// The spec_bases row of a study: the one stored under hash (another study with the same first
+// point), else doc stored now. Returns its id and the document the patches are taken against.
+std::pair<std::int64_t, json> study_base(sqlite3* db, const std::string& hash, const json& doc) {
+  Stmt find(db, "SELECT id, doc FROM spec_bases WHERE hash = ?1");
+  find.bind(1, hash);
+  if (find.step()) return {find.i64(0), find.js(1)};
+  Stmt ins(db, "INSERT INTO spec_bases(hash, doc) VALUES(?1, ?2)");
+  ins.bind(1, hash).bind(2, doc.dump());
+  ins.exec();
+  return {sqlite3_last_insert_rowid(db), doc};
+}
+
+}  // namespace
+
+std::optional<std::int64_t> Store::live_job_by_hash(const std::string& hash) {
+  Stmt find(db_, kLiveJobByHash);
+  return live_job(find, hash);
+}
+
+std::int64_t Store::insert_job(const std::string& spec_hash, const std::string& spec_text,
+                               std::optional<std::int64_t> base, const std::string& scene, int max_attempts) {
+  Stmt insert(db_, kInsertJob);
+  return insert_job_row(db_, insert, spec_hash, spec_text, base, scene, max_attempts, clock_.now());
 }
 
 SubmitOutcome Store::submit_job(const NewJob& job, bool force, int max_attempts) {
@@ -266,7 +324,7 @@ SubmitOutcome Store::submit_job(const NewJob& job, bool force, int max_attempts)
       out.existing = true;
     }
   }
-  if (!out.existing) out.id = insert_job(job, max_attempts);
+  if (!out.existing) out.id = insert_job(job.spec_hash, job.spec.dump(), std::nullopt, job.scene, max_attempts);
   Stmt s(db_, "SELECT status FROM jobs WHERE id = ?1");
   s.bind(1, out.id);
   if (s.step()) out.status = s.text(0);
@@ -279,39 +337,60 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
   std::lock_guard lock(mutex_);
   Tx tx(db_);
   SubmitOutcome out;
+  out.status = "submitted";
   if (!force) {
     Stmt s(db_, "SELECT id FROM studies WHERE hash = ?1 ORDER BY id DESC LIMIT 1");
     s.bind(1, hash);
     if (s.step()) {
       out.id = s.i64(0);
       out.existing = true;
+      Stmt n(db_, "SELECT count(*) FROM study_points WHERE study_id = ?1");
+      n.bind(1, out.id);
+      n.step();
+      out.points = n.i64(0);
+      tx.commit();
+      return out;
     }
   }
-  if (!out.existing) {
-    Stmt s(db_, "INSERT INTO studies(hash, doc, mode, created_at) VALUES(?1, ?2, ?3, ?4)");
-    s.bind(1, hash).bind(2, doc.dump()).bind(3, mode).bind(4, clock_.now());
-    s.exec();
-    out.id = sqlite3_last_insert_rowid(db_);
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      std::optional<std::int64_t> job_id;
-      if (!force) job_id = live_job_by_hash(points[i].job.spec_hash);
-      if (!job_id) job_id = insert_job(points[i].job, max_attempts);
-      Stmt p(db_, "INSERT INTO study_points(study_id, point, job_id, vals) VALUES(?1, ?2, ?3, ?4)");
-      p.bind(1, out.id).bind(2, static_cast<std::int64_t>(i)).bind(3, *job_id).bind(4, points[i].values.dump());
-      p.exec();
+  const double now = clock_.now();
+  Stmt s(db_, "INSERT INTO studies(hash, doc, mode, created_at) VALUES(?1, ?2, ?3, ?4)");
+  s.bind(1, hash).bind(2, doc.dump()).bind(3, mode).bind(4, now);
+  s.exec();
+  out.id = sqlite3_last_insert_rowid(db_);
+  Stmt find(db_, kLiveJobByHash);
+  Stmt insert(db_, kInsertJob);
+  Stmt add_point(db_, "INSERT INTO study_points(study_id, point, job_id, vals) VALUES(?1, ?2, ?3, ?4)");
+  std::optional<std::pair<std::int64_t, json>> base;  // stored with the study's first new job
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    const NewJob& job = points[i].job;
+    std::optional<std::int64_t> job_id;
+    if (!force) job_id = live_job(find, job.spec_hash);
+    if (!job_id) {
+      if (!base) base = study_base(db_, points.front().job.spec_hash, points.front().job.spec);
+      json patch = json::diff(base->second, job.spec);
+      // Resolved specs hold no integral doubles (parse_spec normalises them to integers), so
+      // json's ==, which equates 1 and 1.0, is exact here: the patch gives the spec back.
+      if (base->second.patch(patch) == job.spec)
+        job_id = insert_job_row(db_, insert, job.spec_hash, patch.dump(), base->first, job.scene, max_attempts, now);
+      else
+        job_id = insert_job_row(db_, insert, job.spec_hash, job.spec.dump(), std::nullopt, job.scene, max_attempts, now);
     }
+    add_point.reset().bind(1, out.id).bind(2, static_cast<std::int64_t>(i)).bind(3, *job_id).bind(4, points[i].values.dump());
+    add_point.exec();
   }
-  out.status = "submitted";
+  out.points = static_cast<std::int64_t>(points.size());
   tx.commit();
   return out;
 }
 
 std::optional<JobRow> Store::job(std::int64_t id) {
   std::lock_guard lock(mutex_);
-  Stmt s(db_, (std::string("SELECT ") + kJobColumns + " FROM jobs j WHERE j.id = ?1").c_str());
+  Stmt s(db_, (std::string("SELECT ") + kJobColumns + ", " + kSpecColumns + " FROM jobs j" + kSpecJoin + " WHERE j.id = ?1").c_str());
   s.bind(1, id);
-  if (s.step()) return read_job(s);
-  return std::nullopt;
+  if (!s.step()) return std::nullopt;
+  JobRow row = read_job(s);
+  row.spec = read_spec(s, kJobColumnCount);
+  return row;
 }
 
 std::vector<JobRow> Store::jobs(const JobFilter& f) {
@@ -359,7 +438,7 @@ std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64
     row.point = static_cast<int>(s.i64(0));
     row.values = s.js(1);
     row.job = read_job(s, 2);
-    if (!s.is_null(17)) row.result = read_result(s, 17);
+    if (!s.is_null(2 + kJobColumnCount)) row.result = read_result(s, 2 + kJobColumnCount);
     out.push_back(std::move(row));
   }
   return out;
@@ -373,6 +452,21 @@ StatusCounts Store::study_counts(std::int64_t study_id) {
   s.bind(1, study_id);
   StatusCounts out = zero_counts();
   while (s.step()) out[s.text(0)] = static_cast<int>(s.i64(1));
+  return out;
+}
+
+SpecStorage Store::spec_storage() {
+  std::lock_guard lock(mutex_);
+  SpecStorage out;
+  Stmt j(db_, "SELECT count(*), coalesce(sum(spec_base IS NULL), 0), coalesce(sum(length(CAST(spec AS BLOB))), 0) FROM jobs");
+  j.step();
+  out.jobs = j.i64(0);
+  out.full_specs = j.i64(1);
+  out.job_spec_bytes = j.i64(2);
+  Stmt b(db_, "SELECT count(*), coalesce(sum(length(CAST(doc AS BLOB))), 0) FROM spec_bases");
+  b.step();
+  out.bases = b.i64(0);
+  out.base_bytes = b.i64(1);
   return out;
 }
 
@@ -412,15 +506,15 @@ std::optional<Claim> Store::claim(const std::string& owner, double lease_s) {
   std::lock_guard lock(mutex_);
   Tx tx(db_);
   const double now = clock_.now();
-  Stmt pick(db_,
-            "SELECT id, spec_hash, spec, attempts FROM jobs WHERE status = 'queued' AND not_before <= ?1 ORDER BY id LIMIT 1");
+  Stmt pick(db_, (std::string("SELECT j.id, j.spec_hash, j.attempts, ") + kSpecColumns + " FROM jobs j" + kSpecJoin +
+                  " WHERE j.status = 'queued' AND j.not_before <= ?1 ORDER BY j.id LIMIT 1").c_str());
   pick.bind(1, now);
   if (!pick.step()) return std::nullopt;
   Claim c;
   c.job_id = pick.i64(0);
   c.spec_hash = pick.text(1);
-  c.spec = pick.js(2);
-  c.attempt = static_cast<int>(pick.i64(3)) + 1;
+  c.attempt = static_cast<int>(pick.i64(2)) + 1;
+  c.spec = read_spec(pick, 3);
   c.owner = owner;
   Stmt up(db_,
           "UPDATE jobs SET status = 'running', attempts = ?2, lease_owner = ?3, lease_expires = ?4, progress = 0, "
@@ -550,20 +644,25 @@ int Store::retry_failed_points(std::int64_t study_id, int max_attempts) {
   Tx tx(db_);
   struct Failed {
     int point;
-    NewJob job;
+    std::string spec_hash, spec_text, scene;  // spec_text: as stored (a patch when base is set)
+    std::optional<std::int64_t> base;
   };
   std::vector<Failed> failed;
   {
     Stmt s(db_,
-           "SELECT p.point, j.spec_hash, j.spec, j.scene FROM study_points p JOIN jobs j ON j.id = p.job_id "
+           "SELECT p.point, j.spec_hash, j.spec, j.scene, j.spec_base FROM study_points p JOIN jobs j ON j.id = p.job_id "
            "WHERE p.study_id = ?1 AND j.status = 'failed' ORDER BY p.point");
     s.bind(1, study_id);
-    while (s.step()) failed.push_back({static_cast<int>(s.i64(0)), NewJob{s.text(1), s.js(2), s.text(3)}});
+    while (s.step()) {
+      Failed f{static_cast<int>(s.i64(0)), s.text(1), s.text(2), s.text(3), std::nullopt};
+      if (!s.is_null(4)) f.base = s.i64(4);
+      failed.push_back(std::move(f));
+    }
   }
   for (const auto& f : failed) {
     // A live job with the same spec (another study's rerun, say) serves; otherwise a new one.
-    auto job_id = live_job_by_hash(f.job.spec_hash);
-    if (!job_id) job_id = insert_job(f.job, max_attempts);
+    auto job_id = live_job_by_hash(f.spec_hash);
+    if (!job_id) job_id = insert_job(f.spec_hash, f.spec_text, f.base, f.scene, max_attempts);
     Stmt u(db_, "UPDATE study_points SET job_id = ?3 WHERE study_id = ?1 AND point = ?2");
     u.bind(1, study_id).bind(2, f.point).bind(3, *job_id);
     u.exec();

@@ -58,7 +58,9 @@ bool all_final(const StatusCounts& counts);
 struct JobRow {
   std::int64_t id = 0;
   std::string spec_hash;
-  json spec;                 // the resolved spec document
+  // The resolved spec document: given by job(id) (and claims); null in the listings jobs() and
+  // study_points(), whose readers never need it (a 10,000-point status page would resolve 10,000).
+  json spec;
   std::string scene;
   JobStatus status = JobStatus::queued;
   int attempts = 0;          // claims so far
@@ -140,6 +142,14 @@ struct SubmitOutcome {
   std::int64_t id = 0;
   std::string status;     // the job's status name; "submitted" for a study
   bool existing = false;  // an equal job (or study) was already there
+  std::int64_t points = 0;  // a study's points (those of the existing study when existing)
+};
+
+/// What the store holds for specs: job rows, the rows of them stored in full, study bases and
+/// the bytes of spec text in jobs and spec_bases (docs/service.md, "Large studies").
+struct SpecStorage {
+  std::int64_t jobs = 0, full_specs = 0, bases = 0;
+  std::int64_t job_spec_bytes = 0, base_bytes = 0;
 };
 
 enum class CancelResult { not_found, cancelled, already_final };
@@ -172,9 +182,13 @@ class Store {
 
   /// Creates a study and its points in one transaction; each point reuses a live job with the same
   /// hash unless force. Unless force, an identical study (same hash) is returned instead.
+  /// The first point's resolved spec is stored once, as the study's base (table spec_bases, keyed
+  /// by that point's hash); each new job holds the RFC 6902 patch that turns it into the job's
+  /// resolved spec (or the full spec where the patch would not give it back exactly).
   SubmitOutcome submit_study(const std::string& hash, const json& doc, const std::string& mode,
                              const std::vector<StudyPointInput>& points, bool force, int max_attempts = 3);
 
+  /// The job with its resolved spec (the stored patch applied to its study's base).
   std::optional<JobRow> job(std::int64_t id);
   std::vector<JobRow> jobs(const JobFilter& filter);
   std::optional<StudyRow> study(std::int64_t id);
@@ -183,6 +197,8 @@ class Store {
   /// The study's points in point order: all of them, or limit (>= 0) of them from offset on.
   std::vector<StudyPointRow> study_points(std::int64_t study_id, std::int64_t offset = 0, std::int64_t limit = -1);
   StatusCounts study_counts(std::int64_t study_id);
+  /// How the specs are stored (tests and benchmarks of large studies).
+  SpecStorage spec_storage();
   std::optional<ResultRow> result(std::int64_t job_id);
   json history(std::int64_t job_id);
   int result_count();
@@ -240,7 +256,10 @@ class Store {
   Store(sqlite3* db, const Clock& clock);
   void migrate();
   std::optional<std::int64_t> live_job_by_hash(const std::string& hash);
-  std::int64_t insert_job(const NewJob& job, int max_attempts);
+  /// A queued job whose spec column holds spec_text: the full resolved spec, or (base set) the
+  /// patch against spec_bases row *base.
+  std::int64_t insert_job(const std::string& spec_hash, const std::string& spec_text, std::optional<std::int64_t> base,
+                          const std::string& scene, int max_attempts);
 
   sqlite3* db_;
   const Clock& clock_;

@@ -1,6 +1,8 @@
 #include "studies/sweep.hpp"
 
+#include <optional>
 #include <set>
+#include <unordered_map>
 #include <utility>
 
 #include "core/json_pointer.hpp"
@@ -190,9 +192,9 @@ Outcome<NewJob> prepare_job(const json& spec_doc) {
   auto spec = parse_spec(spec_doc);
   if (!spec) return spec.errors();
   NewJob job;
-  job.spec = spec->doc;
   job.spec_hash = spec_hash(*spec);
-  job.scene = spec->scene;
+  job.spec = std::move(spec->doc);
+  job.scene = std::move(spec->scene);
   return job;
 }
 
@@ -205,9 +207,22 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
   std::set<std::pair<std::string, std::string>> seen;
   std::string hash_input = out.mode + "\n";
   const auto& points = *expanded;
+  out.points.reserve(points.size());
+  // Points with equal values are equal specs (the same base, the same keys): each distinct one is
+  // checked and hashed once. A repeated invalid point would only repeat errors already kept.
+  std::unordered_map<std::string, std::optional<std::size_t>> checked;  // values text -> its first point's index in out.points
   for (std::size_t i = 0; i < points.size(); ++i) {
+    const std::string values_text = points[i].values.dump();
+    if (const auto it = checked.find(values_text); it != checked.end()) {
+      if (!it->second) continue;
+      NewJob job = out.points[*it->second].job;
+      hash_input += values_text + " " + job.spec_hash + "\n";
+      out.points.push_back({points[i].values, std::move(job)});
+      continue;
+    }
     auto job = prepare_job(points[i].spec);
     if (!job) {
+      checked.emplace(values_text, std::nullopt);
       for (const auto& e : job.errors()) {
         // Name the study's own pointer: the swept value if the error lies under a swept key.
         std::string where = "/base" + e.pointer;
@@ -221,12 +236,17 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
           }
         }
         if (!seen.insert({where, e.reason}).second) continue;
-        std::string values_text = points[i].values.dump();
         errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text + ": " + e.pointer + ": " + e.reason));
       }
       continue;
     }
-    hash_input += points[i].values.dump() + " " + job->spec_hash + "\n";
+    // Once errors were found nothing is stored: the remaining points are only checked.
+    if (!errors.empty()) {
+      checked.emplace(values_text, std::nullopt);
+      continue;
+    }
+    checked.emplace(values_text, out.points.size());
+    hash_input += values_text + " " + job->spec_hash + "\n";
     out.points.push_back({points[i].values, std::move(*job)});
   }
   if (!errors.empty()) return errors;
