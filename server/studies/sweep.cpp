@@ -1,7 +1,10 @@
 #include "studies/sweep.hpp"
 
+#include <algorithm>
+#include <atomic>
 #include <optional>
 #include <set>
+#include <thread>
 #include <unordered_map>
 #include <utility>
 
@@ -198,31 +201,56 @@ Outcome<NewJob> prepare_job(const json& spec_doc) {
   return job;
 }
 
+namespace {
+
+// prepare_job of the points at `which`, spread over the machine's cores for a large study (each
+// point is checked on its own; parse_spec already serves concurrent requests).
+std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<SweepPoint>& points,
+                                                         const std::vector<std::size_t>& which) {
+  std::vector<std::optional<Outcome<NewJob>>> out(points.size());
+  std::atomic<std::size_t> next{0};
+  auto work = [&] {
+    for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec));
+  };
+  const std::size_t threads = std::min<std::size_t>(std::max(1u, std::thread::hardware_concurrency()), 1 + which.size() / 256);
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  return out;
+}
+
+}  // namespace
+
 Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) {
   auto expanded = expand_sweep(study, max_points);
   if (!expanded) return expanded.errors();
   PreparedStudy out;
   out.mode = study.value("mode", "product");
+  const auto& points = *expanded;
+  // Points with equal values are equal specs (the same base, the same keys): each distinct one is
+  // checked and hashed once (first[i]: the first point with point i's values).
+  std::vector<std::string> values_text(points.size());
+  std::vector<std::size_t> first(points.size()), last(points.size()), distinct;
+  {
+    std::unordered_map<std::string, std::size_t> seen_values;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      values_text[i] = points[i].values.dump();
+      first[i] = seen_values.emplace(values_text[i], i).first->second;
+      last[first[i]] = i;
+      if (first[i] == i) distinct.push_back(i);
+    }
+  }
+  auto jobs = prepare_jobs(points, distinct);
+
   std::vector<Error> errors;
   std::set<std::pair<std::string, std::string>> seen;
   std::string hash_input = out.mode + "\n";
-  const auto& points = *expanded;
   out.points.reserve(points.size());
-  // Points with equal values are equal specs (the same base, the same keys): each distinct one is
-  // checked and hashed once. A repeated invalid point would only repeat errors already kept.
-  std::unordered_map<std::string, std::optional<std::size_t>> checked;  // values text -> its first point's index in out.points
   for (std::size_t i = 0; i < points.size(); ++i) {
-    const std::string values_text = points[i].values.dump();
-    if (const auto it = checked.find(values_text); it != checked.end()) {
-      if (!it->second) continue;
-      NewJob job = out.points[*it->second].job;
-      hash_input += values_text + " " + job.spec_hash + "\n";
-      out.points.push_back({points[i].values, std::move(job)});
-      continue;
-    }
-    auto job = prepare_job(points[i].spec);
+    Outcome<NewJob>& job = *jobs[first[i]];
     if (!job) {
-      checked.emplace(values_text, std::nullopt);
+      if (first[i] != i) continue;  // a repeated invalid point would only repeat errors already kept
       for (const auto& e : job.errors()) {
         // Name the study's own pointer: the swept value if the error lies under a swept key.
         std::string where = "/base" + e.pointer;
@@ -236,18 +264,14 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
           }
         }
         if (!seen.insert({where, e.reason}).second) continue;
-        errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text + ": " + e.pointer + ": " + e.reason));
+        errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text[i] + ": " + e.pointer + ": " + e.reason));
       }
       continue;
     }
-    // Once errors were found nothing is stored: the remaining points are only checked.
-    if (!errors.empty()) {
-      checked.emplace(values_text, std::nullopt);
-      continue;
-    }
-    checked.emplace(values_text, out.points.size());
-    hash_input += values_text + " " + job->spec_hash + "\n";
-    out.points.push_back({points[i].values, std::move(*job)});
+    if (!errors.empty()) continue;  // nothing is stored: the remaining points only add their errors
+    hash_input += values_text[i] + " " + job->spec_hash + "\n";
+    // The last point with these values takes the job; the ones before it take copies.
+    out.points.push_back({points[i].values, last[first[i]] == i ? std::move(*job) : *job});
   }
   if (!errors.empty()) return errors;
   out.hash = sha256_hex(hash_input);

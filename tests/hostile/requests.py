@@ -425,10 +425,9 @@ def build_cases(spec, openapi, count, rng):
     for index in (1000000, 99999999999):
         add("amplify", "sweep key /pd_region/min/%d" % index, request(b"POST", b"/v1/studies", body=json_text(study_with(
             sweep={"/pd_region/min/%d" % index: [1]}))), status={400, 422})
-    if KNOWN_BUGS:
-        # A 10,000-point study (the documented limit, a 200 KB body) takes 5-9 s to answer (Release).
-        add("amplify", "zip of 10000 equal values (the limit)", request(b"POST", b"/v1/studies", body=json_text(study_with(
-            name="limit", mode="zip", sweep={"/grid/dx": [1.0] * 10000}))), status={202})
+    # A 10,000-point study (the documented limit, a 200 KB body) is answered within ANSWER_S.
+    add("amplify", "zip of 10000 equal values (the limit)", request(b"POST", b"/v1/studies", body=json_text(study_with(
+        name="limit", mode="zip", sweep={"/grid/dx": [1.0] * 10000}))), status={202})
     add("amplify", "1 MiB array of numbers as a spec", request(b"POST", b"/v1/jobs", body=json_text([0] * 500000)), status={400, 422})
     add("amplify", "spec with 100000 keys", request(b"POST", b"/v1/jobs", body=json_text(dict(spec, **{"k%d" % i: i for i in range(100000)}))),
         status={400, 422})

@@ -1,11 +1,13 @@
 // Service hardening: connection handling (slow-loris clients, keep-alive bounds), 405 with Allow,
 // static files, a degraded store in /v1/health, paged study points, retries of failed points, the
-// data-directory lock, and `ccmpd serve` on a data directory it cannot write.
+// data-directory lock, `ccmpd serve` on a data directory it cannot write, and large studies (the
+// base stored once, schema migration, a 10,000-point submit).
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <netinet/in.h>
 #include <signal.h>
+#include <sqlite3.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
@@ -21,7 +23,10 @@
 #include <thread>
 
 #include "service_fixture.hpp"
+#include "spec/spec.hpp"
+#include "store/clock.hpp"
 #include "studies/service.hpp"
+#include "studies/sweep.hpp"
 #include "store/store.hpp"
 #include "test_support.hpp"
 
@@ -500,4 +505,230 @@ TEST(Http, ASecondServerOnTheSamePortIsRefused) {
   hc.port = s.port();
   HttpService second(s.store(), hc, nullptr, 0);
   EXPECT_EQ(second.bind(), -1);
+}
+
+namespace {
+
+// Three-point bending (coarse) with 19,000 snapshot steps listed: a base of about 100 KB.
+json large_base() {
+  json base = ccmpd::test::read_json(ccmpd::test::source_path("jobs/three_point_bending/coarse.json"));
+  json steps = json::array();
+  for (int i = 0; i < 19000; ++i) steps.push_back(i);
+  base["snapshots"] = {{"steps", steps}};
+  return base;
+}
+
+std::int64_t file_size_or_0(const std::string& path) {
+  std::error_code ec;
+  const auto n = std::filesystem::file_size(path, ec);
+  return ec ? 0 : static_cast<std::int64_t>(n);
+}
+
+}  // namespace
+
+// A study's base is stored once: 1,000 points of a 100 KB base add patches of tens of bytes each,
+// not 1,000 copies; every job reads back (job(), a claim) as the resolved spec it was hashed from.
+TEST(StudyStorage, ALargeBaseIsStoredOncePerStudy) {
+  TempDir dir;
+  FakeClock clock;
+  auto opened = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(opened.ok());
+  Store& store = **opened;
+  const json base = large_base();
+  const auto base_bytes = static_cast<std::int64_t>(base.dump().size());
+  ASSERT_GT(base_bytes, 100000);
+  // The points as prepare_study gives them (checked there per point; here the base is checked once
+  // and each point changes one number that needs no resolving: 1,000 checks of a 100 KB spec would
+  // take seconds): the resolved spec, the SHA-256 of its canonical text, the scene.
+  auto resolved = prepare_job(base);
+  ASSERT_TRUE(resolved.ok()) << resolved.errors().front().pointer << ": " << resolved.errors().front().reason;
+  json values = json::array();
+  std::vector<StudyPointInput> inputs;
+  for (int i = 0; i < 1000; ++i) {
+    values.push_back(0.05 + 0.0001 * i);
+    json spec = resolved->spec;
+    spec["fracture"]["break_tolerance"] = values.back();
+    const std::string hash = ccmpd::sha256_hex(ccmpd::canonical_dump(spec));
+    inputs.push_back({{{"/fracture/break_tolerance", values.back()}}, NewJob{hash, std::move(spec), resolved->scene}});
+  }
+  const json study = {{"name", "large-base"}, {"base", base}, {"mode", "zip"}, {"sweep", {{"/fracture/break_tolerance", values}}}};
+  // The same as prepare_study's points (two of them checked the whole way).
+  const json two = {{"base", base}, {"mode", "zip"}, {"sweep", {{"/fracture/break_tolerance", {values[0], values[999]}}}}};
+  auto prepared = prepare_study(two);
+  ASSERT_TRUE(prepared.ok()) << prepared.errors().front().pointer << ": " << prepared.errors().front().reason;
+  EXPECT_EQ(prepared->points[0].job.spec_hash, inputs[0].job.spec_hash);
+  EXPECT_EQ(prepared->points[1].job.spec, inputs[999].job.spec);
+  const auto submitted = store.submit_study("large-base", study, "zip", inputs, false);
+  EXPECT_EQ(submitted.points, 1000);
+
+  const SpecStorage st = store.spec_storage();
+  EXPECT_EQ(st.jobs, 1000);
+  EXPECT_EQ(st.full_specs, 0);
+  EXPECT_EQ(st.bases, 1);
+  EXPECT_GE(st.base_bytes, base_bytes);  // the resolved base: the defaults filled in
+  EXPECT_LT(st.base_bytes, 2 * base_bytes);
+  // One replace of break_tolerance per job: under 200 bytes each, against 100 KB per copy.
+  EXPECT_LT(st.job_spec_bytes, 1000 * 200);
+  // The whole database (the study document, the base, 1,000 jobs and points) stays below 5 % of
+  // what 1,000 copies of the base would take.
+  const std::int64_t db_bytes = file_size_or_0(dir / "db.sqlite") + file_size_or_0(dir / "db.sqlite-wal");
+  EXPECT_LT(db_bytes, 1000 * base_bytes / 20) << db_bytes;
+  std::printf("1,000 points of a %lld-byte base: %lld bytes of patches, %lld of base, database %lld bytes\n",
+              static_cast<long long>(base_bytes), static_cast<long long>(st.job_spec_bytes),
+              static_cast<long long>(st.base_bytes), static_cast<long long>(db_bytes));
+
+  const auto points = store.study_points(submitted.id);
+  ASSERT_EQ(points.size(), 1000u);
+  for (const int i : {0, 1, 517, 999}) {
+    const auto job = store.job(points[i].job.id);
+    ASSERT_TRUE(job.has_value());
+    EXPECT_EQ(job->spec, inputs[i].job.spec) << "point " << i;
+    EXPECT_EQ(job->spec["fracture"]["break_tolerance"], values[i]);
+    EXPECT_EQ(job->spec["snapshots"]["steps"].size(), 19000u);
+    EXPECT_EQ(ccmpd::sha256_hex(ccmpd::canonical_dump(job->spec)), job->spec_hash) << "point " << i;
+  }
+  // Workers get the resolved spec too (claims take the oldest job: point 0, then point 1).
+  for (const int i : {0, 1}) {
+    const auto claim = store.claim("w", 10);
+    ASSERT_TRUE(claim.has_value());
+    EXPECT_EQ(claim->job_id, points[i].job.id);
+    EXPECT_EQ(claim->spec, inputs[i].job.spec);
+    EXPECT_EQ(ccmpd::sha256_hex(ccmpd::canonical_dump(claim->spec)), claim->spec_hash);
+  }
+}
+
+// Deduplication by the hash of the resolved spec is the same whether a job is stored in full (a
+// single job) or as a patch (a study point): either one finds the other.
+TEST(StudyStorage, AStudyPointAndAnEqualSingleJobAreOneJob) {
+  TempDir dir;
+  FakeClock clock;
+  auto opened = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(opened.ok());
+  Store& store = **opened;
+  const json base = ccmpd::test::read_json(ccmpd::test::source_path("jobs/bar1d/case_e.json"));
+  const json study = {{"base", base}, {"mode", "zip"}, {"sweep", {{"/material/E", {1, 2, 3, 4}}}}};
+  const auto s = submit_study(store, study, false);
+  ASSERT_TRUE(s.ok());
+  const auto points = store.study_points(s->id);
+  ASSERT_EQ(points.size(), 4u);
+  EXPECT_EQ(store.spec_storage().full_specs, 0);
+
+  // The single job E = 3 is the study's point 2 (written as an unresolved spec, 3.0 for 3).
+  json single = base;
+  single["material"]["E"] = 3.0;
+  const auto j = submit_job(store, single, false);
+  ASSERT_TRUE(j.ok());
+  EXPECT_TRUE(j->existing);
+  EXPECT_EQ(j->id, points[2].job.id);
+
+  // A single job first (stored in full), then a study with that spec among its points.
+  json first = base;
+  first["material"]["E"] = 7;
+  const auto k = submit_job(store, first, false);
+  ASSERT_TRUE(k.ok());
+  EXPECT_FALSE(k->existing);
+  const json study2 = {{"base", base}, {"mode", "zip"}, {"sweep", {{"/material/E", {5, 7}}}}};
+  const auto s2 = submit_study(store, study2, false);
+  ASSERT_TRUE(s2.ok());
+  const auto points2 = store.study_points(s2->id);
+  ASSERT_EQ(points2.size(), 2u);
+  EXPECT_EQ(points2[1].job.id, k->id);
+  EXPECT_NE(points2[0].job.id, k->id);
+  const SpecStorage st = store.spec_storage();
+  EXPECT_EQ(st.jobs, 6);        // 4 + the single E = 7 + study 2's E = 5
+  EXPECT_EQ(st.full_specs, 1);  // the single job
+  EXPECT_EQ(st.bases, 2);       // each study's first point: E = 1, E = 5
+  EXPECT_EQ(store.job(points2[0].job.id)->spec["material"]["E"], 5);
+  EXPECT_EQ(store.job(k->id)->spec["material"]["E"], 7);
+  // A failed point's retry copies its patch: the new job reads back the same spec.
+  const auto claim = store.claim("w", 10);  // point 0 of the first study (E = 1)
+  ASSERT_TRUE(claim.has_value());
+  ASSERT_TRUE(store.fail(*claim, "boom", RunStats{}));
+  EXPECT_EQ(store.retry_failed_points(s->id), 1);
+  const auto retried = store.study_points(s->id)[0].job;
+  EXPECT_NE(retried.id, claim->job_id);
+  EXPECT_EQ(store.job(retried.id)->spec, claim->spec);
+  EXPECT_EQ(store.job(retried.id)->spec_hash, claim->spec_hash);
+}
+
+// A schema 2 database (every job's spec in full, no spec_bases) opens as schema 3: its jobs read
+// back unchanged, and new studies store their base once beside them.
+TEST(StudyStorage, ASchema2DatabaseIsMigrated) {
+  TempDir dir;
+  const std::string path = dir / "db.sqlite";
+  const json old_spec = {{"scene", "bar1d"}, {"tag", "old"}, {"list", {1, 2.5, "x"}}};
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    const std::string sql =
+        "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+        "INSERT INTO meta VALUES('schema_version', '2');"
+        "CREATE TABLE jobs(id INTEGER PRIMARY KEY AUTOINCREMENT, spec_hash TEXT NOT NULL, spec TEXT NOT NULL,"
+        " scene TEXT NOT NULL, status TEXT NOT NULL CHECK (status IN ('queued','running','succeeded','failed','cancelled')),"
+        " attempts INTEGER NOT NULL DEFAULT 0, max_attempts INTEGER NOT NULL DEFAULT 3, progress REAL NOT NULL DEFAULT 0,"
+        " stage TEXT NOT NULL DEFAULT '', error TEXT NOT NULL DEFAULT '', lease_owner TEXT NOT NULL DEFAULT '',"
+        " lease_expires REAL NOT NULL DEFAULT 0, created_at REAL NOT NULL, started_at REAL NOT NULL DEFAULT 0,"
+        " finished_at REAL NOT NULL DEFAULT 0, not_before REAL NOT NULL DEFAULT 0);"
+        "INSERT INTO jobs(spec_hash, spec, scene, status, created_at) VALUES('old-hash', '" + old_spec.dump() +
+        "', 'bar1d', 'queued', 1);";
+    ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    sqlite3_close(db);
+  }
+  FakeClock clock;
+  auto opened = Store::open(path, clock);
+  ASSERT_TRUE(opened.ok()) << opened.errors().front().reason;
+  Store& store = **opened;
+  const auto old = store.job(1);
+  ASSERT_TRUE(old.has_value());
+  EXPECT_EQ(old->spec, old_spec);
+  EXPECT_EQ(old->spec_hash, "old-hash");
+  EXPECT_EQ(store.submit_job(NewJob{"old-hash", old_spec, "bar1d"}, false).id, 1);  // still deduplicated
+  const json base = ccmpd::test::read_json(ccmpd::test::source_path("jobs/bar1d/case_e.json"));
+  const auto s = submit_study(store, {{"base", base}, {"mode", "zip"}, {"sweep", {{"/material/E", {1, 2}}}}}, false);
+  ASSERT_TRUE(s.ok());
+  const SpecStorage st = store.spec_storage();
+  EXPECT_EQ(st.jobs, 3);
+  EXPECT_EQ(st.full_specs, 1);
+  EXPECT_EQ(st.bases, 1);
+  const auto claim = store.claim("w", 10);  // the old job is the oldest
+  ASSERT_TRUE(claim.has_value());
+  EXPECT_EQ(claim->job_id, 1);
+  EXPECT_EQ(claim->spec, old_spec);
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    sqlite3_stmt* q = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(db, "SELECT value FROM meta WHERE key = 'schema_version'", -1, &q, nullptr), SQLITE_OK);
+    ASSERT_EQ(sqlite3_step(q), SQLITE_ROW);
+    EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(q, 0)), "3");
+    sqlite3_finalize(q);
+    sqlite3_close(db);
+  }
+}
+
+// The documented limit, 10,000 points, is answered well within the 5 s every request gets (the
+// hostile requests' bound), for equal values (one spec checked) and for distinct ones.
+TEST(Http, ATenThousandPointStudyIsAnsweredWithinFiveSeconds) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  c.set_read_timeout(60, 0);
+  const json base = ccmpd::test::read_json(ccmpd::test::source_path("jobs/bar1d/case_e.json"));
+  for (const bool distinct : {false, true}) {
+    json values = json::array();
+    for (int i = 0; i < 10000; ++i) values.push_back(distinct ? 1.0 + i * 1e-4 : 1.0);
+    const json study = {{"name", distinct ? "distinct" : "equal"}, {"base", base}, {"mode", "zip"}, {"sweep", {{"/material/E", values}}}};
+    const auto t0 = Steady::now();
+    auto r = c.Post("/v1/studies", study.dump(), "application/json");
+    const double took = seconds_since(t0);
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 202) << r->body;
+    EXPECT_EQ(json::parse(r->body)["points"], 10000);
+    EXPECT_LT(took, 5.0) << (distinct ? "distinct" : "equal");
+    const json page = json::parse(c.Get((r->get_header_value("Location") + "?limit=100").c_str())->body);
+    EXPECT_EQ(page["total_points"], 10000);
+    EXPECT_EQ(page["counts"]["queued"], 10000);
+    std::printf("10,000 %s points: POST answered in %.2f s\n", distinct ? "distinct" : "equal", took);
+  }
+  // One job for the equal values; the distinct ones' first point (E = 1.0) is that job again.
+  EXPECT_EQ(s.store().spec_storage().jobs, 10000);
 }
