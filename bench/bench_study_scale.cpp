@@ -1,16 +1,18 @@
 // Large studies: where the time of a 10,000-point submit goes, and what a large study costs over
 // HTTP (docs/benchmarks.md, "Large studies").
 //
-//   ccmpd_bench_study_scale [CCMPD_BINARY] [--points 10000,100000] [--repeat 3]
+//   ccmpd_bench_study_scale [CCMPD_BINARY] [--points 10000,100000] [--repeat 3] [--no-http]
 //
-// 1. In process, per stage, for a zip of N equal values and of N distinct values (table 3's base,
-//    /material/E swept): parse the body text, expand the sweep, check each point (the schema alone,
-//    then the whole parse_spec), hash the resolved specs, store the study (one transaction); then
-//    prepare_study + Store::submit_study as the service runs them, and the store's spec bytes.
-// 2. Over HTTP, `ccmpd serve` (1 worker) on a temporary data directory, for each N: POST
-//    /v1/studies, GET /v1/studies/{id}?limit=100, the whole GET /v1/studies/{id}, GET .../report,
-//    POST .../cancel. The base is table 3 at a 20000x finer grid, so that the worker is busy with
-//    the first point throughout and the rest stay queued (a study in progress).
+// The base is table 3's at a 20000x finer grid (600,001 nodes, a run of seconds), /material/E swept.
+// 1. In process, per stage, for a zip of N equal values and of N distinct values: parse the body
+//    text, expand the sweep, check each point (the schema alone, then the whole parse_spec), hash
+//    the resolved specs, store the study (one transaction); then prepare_study + Store::submit_study
+//    as the service runs them; the first 100 points and the counts, all points, the report; and the
+//    store's spec bytes.
+// 2. Over HTTP, `ccmpd serve` (1 worker, running the points one by one: a study in progress) on a
+//    temporary data directory, for each N, distinct values: POST /v1/studies; GET
+//    /v1/studies/{id}?limit=100, the whole GET /v1/studies/{id}, GET .../report (each the best of
+//    3); POST .../cancel.
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 #include <signal.h>
@@ -31,6 +33,7 @@
 #include "spec/spec.hpp"
 #include "store/clock.hpp"
 #include "store/store.hpp"
+#include "studies/report.hpp"
 #include "studies/sweep.hpp"
 
 namespace {
@@ -60,10 +63,10 @@ json study_of(std::size_t n, bool distinct, double dx_scale) {
 }
 
 void stages(std::size_t n, bool distinct, int repeat) {
-  const json study = study_of(n, distinct, 1.0);
+  const json study = study_of(n, distinct, 20000.0);
   const std::string text = study.dump();
   double t_parse = 1e300, t_expand = 1e300, t_schema = 1e300, t_check = 1e300, t_hash = 1e300, t_store = 1e300,
-         t_prepare = 1e300, t_submit = 1e300;
+         t_prepare = 1e300, t_submit = 1e300, t_page = 1e300, t_points = 1e300, t_report = 1e300, t_cancel = 1e300;
   ccmpd::server::SpecStorage storage;
   for (int r = 0; r < repeat; ++r) {
     auto t0 = Steady::now();
@@ -101,16 +104,30 @@ void stages(std::size_t n, bool distinct, int repeat) {
       auto prepared = ccmpd::server::prepare_study(doc);
       t_prepare = std::min(t_prepare, since(t0));
       t0 = Steady::now();
-      (*store)->submit_study(prepared->hash, doc, prepared->mode, prepared->points, true);
+      const auto submitted = (*store)->submit_study(prepared->hash, doc, prepared->mode, prepared->points, true);
       t_submit = std::min(t_submit, since(t0));
       storage = (*store)->spec_storage();
+      t0 = Steady::now();
+      (void)(*store)->study_points(submitted.id, 0, 100);
+      (void)(*store)->study_counts(submitted.id);
+      t_page = std::min(t_page, since(t0));
+      t0 = Steady::now();
+      const auto all = (*store)->study_points(submitted.id);
+      t_points = std::min(t_points, since(t0));
+      t0 = Steady::now();
+      (void)ccmpd::server::study_report(*(*store)->study(submitted.id), all).dump();
+      t_report = std::min(t_report, since(t0));
+      t0 = Steady::now();
+      (void)(*store)->cancel_study(submitted.id);
+      t_cancel = std::min(t_cancel, since(t0));
     }
     fs::remove_all(dir);
   }
-  std::printf("%7zu %-9s %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f | %8.3f %8.3f | %6lld jobs %6lld full %lld base(s), %.2f MB patches + %.3f MB bases\n",
+  std::printf("%7zu %-9s %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f | %8.3f %8.3f | %8.3f %8.3f %8.3f %8.3f | %lld jobs, %lld full, %lld base(s): %.1f KB patches + %.1f KB bases\n",
               n, distinct ? "distinct" : "equal", t_parse, t_expand, t_schema, t_check, t_hash, t_store, t_prepare, t_submit,
+              t_page, t_points, t_report, t_cancel,
               static_cast<long long>(storage.jobs), static_cast<long long>(storage.full_specs), static_cast<long long>(storage.bases),
-              static_cast<double>(storage.job_spec_bytes) / 1e6, static_cast<double>(storage.base_bytes) / 1e6);
+              static_cast<double>(storage.job_spec_bytes) / 1e3, static_cast<double>(storage.base_bytes) / 1e3);
 }
 
 struct Server {
@@ -154,13 +171,17 @@ void over_http(Server& server, std::size_t n) {
     return;
   }
   const std::string path = r->get_header_value("Location");
+  // The best of 3: the first answer after a submit shares the cores with the worker's new child.
   auto timed_get = [&](const std::string& target, std::size_t* bytes) {
-    const auto t = Steady::now();
-    auto g = c.Get(target.c_str());
-    const double s = since(t);
-    if (!g || g->status != 200) std::fprintf(stderr, "GET %s: %d\n", target.c_str(), g ? g->status : 0);
-    *bytes = g ? g->body.size() : 0;
-    return s;
+    double best = 1e300;
+    for (int k = 0; k < 3; ++k) {
+      const auto t = Steady::now();
+      auto g = c.Get(target.c_str());
+      best = std::min(best, since(t));
+      if (!g || g->status != 200) std::fprintf(stderr, "GET %s: %d\n", target.c_str(), g ? g->status : 0);
+      *bytes = g ? g->body.size() : 0;
+    }
+    return best;
   };
   std::size_t b_page = 0, b_whole = 0, b_report = 0;
   const double t_page = timed_get(path + "?limit=100", &b_page);
@@ -181,6 +202,9 @@ int main(int argc, char** argv) {
   std::string binary = argc > 1 && argv[1][0] != '-' ? argv[1] : std::string(CCMPD_BINARY);
   std::vector<std::size_t> sizes = {10000, 100000};
   int repeat = 3;
+  bool http = true;
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--no-http") http = false;
   for (int i = 1; i + 1 < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--points") {
@@ -191,10 +215,12 @@ int main(int argc, char** argv) {
       repeat = std::max(1, std::atoi(argv[++i]));
     }
   }
-  std::printf("in process, seconds (best of %d): parse expand schema check hash store | prepare_study submit_study\n", repeat);
+  std::printf("in process, seconds (best of %d): parse expand schema check hash store | prepare_study submit_study | "
+              "100 points + counts, all points, report, cancel\n", repeat);
   for (const std::size_t n : sizes)
     if (n <= 10000)
       for (const bool distinct : {false, true}) stages(n, distinct, repeat);
+  if (!http) return 0;
   Server server = start_server(binary);
   if (server.port == 0) {
     std::fprintf(stderr, "the server did not start (see %s)\n", (server.dir / "server.log").c_str());

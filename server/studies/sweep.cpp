@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <exception>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <thread>
@@ -209,14 +211,23 @@ std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<Sweep
                                                          const std::vector<std::size_t>& which) {
   std::vector<std::optional<Outcome<NewJob>>> out(points.size());
   std::atomic<std::size_t> next{0};
+  std::mutex failed_mutex;
+  std::exception_ptr failed;  // the first exception of any thread, rethrown to the caller
   auto work = [&] {
-    for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec));
+    try {
+      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec));
+    } catch (...) {
+      std::lock_guard lock(failed_mutex);
+      if (!failed) failed = std::current_exception();
+      next = which.size();
+    }
   };
   const std::size_t threads = std::min<std::size_t>(std::max(1u, std::thread::hardware_concurrency()), 1 + which.size() / 256);
   std::vector<std::thread> pool;
   for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(work);
   work();
   for (auto& t : pool) t.join();
+  if (failed) std::rethrow_exception(failed);
   return out;
 }
 
