@@ -3,6 +3,7 @@
 #include <sqlite3.h>
 
 #include <algorithm>
+#include <cmath>
 #include <stdexcept>
 #include <utility>
 
@@ -289,6 +290,25 @@ std::int64_t insert_job_row(sqlite3* db, Stmt& insert, const std::string& spec_h
   return sqlite3_last_insert_rowid(db);
 }
 
+// a and b print as the same text: json's == alone equates 1 with 1.0 and 0.0 with -0.0.
+bool same_text(const json& a, const json& b) {
+  if (a.is_number_float() != b.is_number_float()) return false;
+  if (a.is_number_float()) return a == b && std::signbit(a.get<double>()) == std::signbit(b.get<double>());
+  if (a.is_object() && b.is_object()) {
+    if (a.size() != b.size()) return false;
+    for (auto i = a.begin(), k = b.begin(); i != a.end(); ++i, ++k)
+      if (i.key() != k.key() || !same_text(*i, *k)) return false;
+    return true;
+  }
+  if (a.is_array() && b.is_array()) {
+    if (a.size() != b.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i)
+      if (!same_text(a[i], b[i])) return false;
+    return true;
+  }
+  return a == b;
+}
+
 // The spec_bases row of a study: the one stored under hash (another study with the same first
 // point), else doc stored now. Returns its id and the document the patches are taken against.
 std::pair<std::int64_t, json> study_base(sqlite3* db, const std::string& hash, const json& doc) {
@@ -367,10 +387,10 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
     if (!force) job_id = live_job(find, job.spec_hash);
     if (!job_id) {
       if (!base) base = study_base(db_, points.front().job.spec_hash, points.front().job.spec);
+      // The patch is kept where it gives back the very text that was hashed (json::diff, by ==,
+      // may leave a base's 1 where the spec has 1.0; parse_spec's resolved specs have no such pair).
       json patch = json::diff(base->second, job.spec);
-      // Resolved specs hold no integral doubles (parse_spec normalises them to integers), so
-      // json's ==, which equates 1 and 1.0, is exact here: the patch gives the spec back.
-      if (base->second.patch(patch) == job.spec)
+      if (same_text(base->second.patch(patch), job.spec))
         job_id = insert_job_row(db_, insert, job.spec_hash, patch.dump(), base->first, job.scene, max_attempts, now);
       else
         job_id = insert_job_row(db_, insert, job.spec_hash, job.spec.dump(), std::nullopt, job.scene, max_attempts, now);

@@ -735,3 +735,34 @@ TEST(Http, ATenThousandPointStudyIsAnsweredInTime) {
   // One job for the equal values; the distinct ones' first point (E = 1.0) is that job again.
   EXPECT_EQ(s.store().spec_storage().jobs, 10000);
 }
+
+// A job is stored as a patch only where the patch gives back the exact text that was hashed: a
+// point whose 1.0 the base holds as 1 (equal to json's ==, not in print) keeps its full spec.
+TEST(StudyStorage, APatchThatWouldChangeTheTextIsNotUsed) {
+  TempDir dir;
+  FakeClock clock;
+  auto opened = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(opened.ok());
+  Store& store = **opened;
+  const json a = {{"scene", "bar1d"}, {"x", 1}, {"y", 0.0}, {"k~/", {{"a/b", 1}}}};
+  json b = a;
+  b["x"] = 1.0;
+  json c = a;
+  c["y"] = -0.0;
+  json d = a;
+  d["k~/"]["a/b"] = 2;
+  std::vector<StudyPointInput> points;
+  for (const json* spec : {&a, static_cast<const json*>(&b), static_cast<const json*>(&c), static_cast<const json*>(&d)})
+    points.push_back({{{"/i", points.size()}}, NewJob{ccmpd::sha256_hex(spec->dump()), *spec, "bar1d"}});
+  const auto s = store.submit_study("texts", json::object(), "zip", points, false);
+  const SpecStorage st = store.spec_storage();
+  EXPECT_EQ(st.jobs, 4);
+  EXPECT_EQ(st.full_specs, 2);  // b and c; a and d (a key with '~' and '/') are patches
+  const auto rows = store.study_points(s.id);
+  ASSERT_EQ(rows.size(), 4u);
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    const auto job = store.job(rows[i].job.id);
+    EXPECT_EQ(job->spec.dump(), points[i].job.spec.dump()) << i;
+    EXPECT_EQ(ccmpd::sha256_hex(job->spec.dump()), job->spec_hash) << i;
+  }
+}
