@@ -1,6 +1,13 @@
 #include "studies/sweep.hpp"
 
+#include <algorithm>
+#include <atomic>
+#include <exception>
+#include <mutex>
+#include <optional>
 #include <set>
+#include <thread>
+#include <unordered_map>
 #include <utility>
 
 #include "core/json_pointer.hpp"
@@ -192,24 +199,71 @@ Outcome<NewJob> prepare_job(const json& spec_doc) {
   auto spec = parse_spec(spec_doc);
   if (!spec) return spec.errors();
   NewJob job;
-  job.spec = spec->doc;
   job.spec_hash = spec_hash(*spec);
-  job.scene = spec->scene;
+  job.spec = std::move(spec->doc);
+  job.scene = std::move(spec->scene);
   return job;
 }
+
+namespace {
+
+// prepare_job of the points at `which`, spread over the machine's cores for a large study (each
+// point is checked on its own; parse_spec already serves concurrent requests).
+std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<SweepPoint>& points,
+                                                         const std::vector<std::size_t>& which) {
+  std::vector<std::optional<Outcome<NewJob>>> out(points.size());
+  std::atomic<std::size_t> next{0};
+  std::mutex failed_mutex;
+  std::exception_ptr failed;  // the first exception of any thread, rethrown to the caller
+  auto work = [&] {
+    try {
+      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec));
+    } catch (...) {
+      std::lock_guard lock(failed_mutex);
+      if (!failed) failed = std::current_exception();
+      next = which.size();
+    }
+  };
+  const std::size_t threads = std::min<std::size_t>(std::max(1u, std::thread::hardware_concurrency()), 1 + which.size() / 256);
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  if (failed) std::rethrow_exception(failed);
+  return out;
+}
+
+}  // namespace
 
 Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) {
   auto expanded = expand_sweep(study, max_points);
   if (!expanded) return expanded.errors();
   PreparedStudy out;
   out.mode = study.value("mode", "product");
+  const auto& points = *expanded;
+  // Points with equal values are equal specs (the same base, the same keys): each distinct one is
+  // checked and hashed once (first[i]: the first point with point i's values).
+  std::vector<std::string> values_text(points.size());
+  std::vector<std::size_t> first(points.size()), last(points.size()), distinct;
+  {
+    std::unordered_map<std::string, std::size_t> seen_values;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      values_text[i] = points[i].values.dump();
+      first[i] = seen_values.emplace(values_text[i], i).first->second;
+      last[first[i]] = i;
+      if (first[i] == i) distinct.push_back(i);
+    }
+  }
+  auto jobs = prepare_jobs(points, distinct);
+
   std::vector<Error> errors;
   std::set<std::pair<std::string, std::string>> seen;
   std::string hash_input = out.mode + "\n";
-  const auto& points = *expanded;
+  out.points.reserve(points.size());
   for (std::size_t i = 0; i < points.size(); ++i) {
-    auto job = prepare_job(points[i].spec);
+    Outcome<NewJob>& job = *jobs[first[i]];
     if (!job) {
+      if (first[i] != i) continue;  // a repeated invalid point would only repeat errors already kept
       for (const auto& e : job.errors()) {
         // Name the study's own pointer: the swept value if the error lies under a swept key.
         std::string where = "/base" + e.pointer;
@@ -221,13 +275,14 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
           }
         }
         if (!seen.insert({where, e.reason}).second) continue;
-        std::string values_text = points[i].values.dump();
-        errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text + ": " + e.pointer + ": " + e.reason));
+        errors.push_back(invalid(where, "point " + std::to_string(i) + " " + values_text[i] + ": " + e.pointer + ": " + e.reason));
       }
       continue;
     }
-    hash_input += points[i].values.dump() + " " + job->spec_hash + "\n";
-    out.points.push_back({points[i].values, std::move(*job)});
+    if (!errors.empty()) continue;  // nothing is stored: the remaining points only add their errors
+    hash_input += values_text[i] + " " + job->spec_hash + "\n";
+    // The last point with these values takes the job; the ones before it take copies.
+    out.points.push_back({points[i].values, last[first[i]] == i ? std::move(*job) : *job});
   }
   if (!errors.empty()) return errors;
   out.hash = sha256_hex(hash_input);
