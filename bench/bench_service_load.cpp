@@ -3,7 +3,7 @@
 // requests, p50/p99/max latency and the requests that timed out (no answer within 2 s).
 //
 //   ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads N]
-//                            [--workers 1] [--job-nice 10]
+//                            [--workers 1] [--job-nice 10] [--idle] [--refine 20000]
 //
 // The server is started as a child on a temporary data directory (--workers jobs at once, each
 // table 3 point on a finer grid, so that the study is running throughout).
@@ -94,6 +94,11 @@ int main(int argc, char** argv) {
     else if (a == "--workers") workers = std::atoi(argv[++i]);
     else if (a == "--job-nice") job_nice = std::atoi(argv[++i]);
   }
+  double refine = 20000;  // --refine: dx = 1/refine (20000: about 0.25 s a job)
+  for (int i = 1; i + 1 < argc; ++i)
+    if (std::string(argv[i]) == "--refine") refine = std::atof(argv[i + 1]);
+  bool idle = false;
+  for (int i = 1; i < argc; ++i) idle = idle || std::string(argv[i]) == "--idle";
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccmpd-load-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const std::string port_file = (dir / "port").string();
@@ -124,8 +129,10 @@ int main(int argc, char** argv) {
   // 200 points at dx about 1/20000 (each a second or two of work): the workers are busy for the
   // whole measurement, however many there are.
   json dxs = json::array(), ms = json::array();
-  for (int i = 0; i < 200; ++i) {
-    dxs.push_back((1.0 + i / 1000.0) / 20000.0);
+  // --idle: a one-point study that is done at once, for the latency of the server and pollers alone.
+  const int count = idle ? 1 : 200;
+  for (int i = 0; i < count; ++i) {
+    dxs.push_back((1.0 + i / 1000.0) / refine);
     ms.push_back(3);
   }
   study["sweep"] = {{"/grid/dx", dxs}, {"/m", ms}};

@@ -54,8 +54,9 @@ def main(args):
         print(__doc__)
         return 2
     print("| typing | mean e_r after cracking | max e_r after cracking | final PD nodes | adaptive re-solves "
-          "| target met (coupled steps) | broken bonds | final crack tip (x, y) | wall [s] | user CPU [s] | peak memory [GB] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| target met (coupled steps) | broken bonds | final crack tip (x, y) | peak load [kN] | wall [s] | user CPU [s] "
+          "| peak memory [GB] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     scheme2_done = False
     for a in args:
         label, paths = a.split("=", 1)
@@ -70,13 +71,17 @@ def main(args):
         met = "%s / %s" % (sw["target_met_steps"], sw["coupled_steps"]) if "target_met_steps" in sw else "—"
         tip = r.get("crack_tip") or last.get("crack_tip")
         tip_text = ", ".join("%.2f" % x for x in tip) if isinstance(tip, list) else "—"
-        print("| %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
+        # The load: -F_C at the loading point (three-point bending), F_A at the loaded corner (Brokenshire).
+        key, sign = ("F_C", -1.0) if "F_C" in last else ("F_A", 1.0)
+        loads = [sign * h[key] for h in r.get("history", []) if isinstance(h.get(key), (int, float))]
+        peak = max(loads) / 1000.0 if loads else None
+        print("| %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
             label, fmt(mean, ".3g"), fmt(mx, ".3g"), last.get("pd_nodes", "—"), sw.get("adaptive_solves", "—"), met,
-            last.get("broken_bonds", "—"), tip_text, fmt(wall, ".0f"), fmt(cpu, ".0f"), fmt(rss, ".2f")))
+            last.get("broken_bonds", "—"), tip_text, fmt(peak, ".1f"), fmt(wall, ".0f"), fmt(cpu, ".0f"), fmt(rss, ".2f")))
         if scheme == "scheme1" and not scheme2_done:
             scheme2_done = True
             m2, x2 = after_cracking(r, "scheme2")
-            print("| scheme 2 (post-processing of that run) | %s | %s | %s | — | — | — | — | — | — | — |" % (
+            print("| scheme 2 (post-processing of that run) | %s | %s | %s | — | — | — | — | — | — | — | — |" % (
                 fmt(m2, ".3g"), fmt(x2, ".3g"), last.get("pd_nodes_scheme2", "—")))
     return 0
 

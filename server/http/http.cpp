@@ -2,6 +2,8 @@
 
 #include <httplib.h>
 #include <openssl/crypto.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
 #include <sys/socket.h>
 
 #include <algorithm>
@@ -538,7 +540,7 @@ struct HttpService::Impl {
         if (limit < 1 || limit > 10000)
           return send_problem(res, req, 400, "Bad Query", "limit must be 1 to 10000", {{"/limit", "out of range"}});
       }
-      const auto points = store.study_points(study->id, offset, limit);
+      const auto points = store.study_points(study->id, offset, limit, Store::ResultDetail::summary);
       const StatusCounts counts = store.study_counts(study->id);
       int total = 0;
       for (const auto& [name, n] : counts) total += n;
@@ -611,9 +613,13 @@ struct HttpService::Impl {
     // cpp-httplib's own options set SO_REUSEPORT (a second server on the same port would share it,
     // silently) and its listen backlog is 5 (a burst of new connections beyond it waits for a SYN
     // retransmit, about 1 s): SO_REUSEADDR only, and the backlog is raised after bind.
+    // TCP_NODELAY on the listening socket is inherited by every accepted one (Linux): cpp-httplib
+    // writes the headers and the body of an answer in two sends, and with Nagle the body waited for
+    // the client's delayed ACK of the headers, 40 ms on every small answer to a keep-alive client.
     server.set_socket_options([this](socket_t fd) {
       int yes = 1;
       ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+      ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &yes, sizeof yes);
       listen_fd = fd;
     });
     server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) { return pre_route(req, res); });

@@ -112,6 +112,8 @@ json read_spec(const Stmt& s, int c0) {
 
 constexpr const char* kResultColumns =
     "r.job_id, r.attempt, r.summary, r.result, r.h5_path, r.wall_s, r.cpu_s, r.max_rss_kb, r.exit_code, r.stored_at";
+constexpr const char* kResultSummaryColumns =
+    "r.job_id, r.attempt, r.summary, NULL, r.h5_path, r.wall_s, r.cpu_s, r.max_rss_kb, r.exit_code, r.stored_at";
 
 ResultRow read_result(const Stmt& s, int c0 = 0) {
   ResultRow r;
@@ -145,12 +147,26 @@ Outcome<std::unique_ptr<Store>> Store::open(const std::string& path, const Clock
   } catch (const std::exception& e) {
     return Error{"", e.what(), ErrorKind::io};
   }
+  // A second, read-only connection for the listings and status pages: in WAL mode it reads the last
+  // committed state while the writer's connection commits (fsync included), so a poller never waits
+  // behind a worker's heartbeat or result transaction.
+  sqlite3* reader = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &reader, SQLITE_OPEN_READONLY | SQLITE_OPEN_FULLMUTEX, nullptr) != SQLITE_OK) {
+    std::string msg = reader ? sqlite3_errmsg(reader) : "out of memory";
+    sqlite3_close(reader);
+    return Error{"", "cannot open database " + path + " for reading: " + msg, ErrorKind::io};
+  }
+  sqlite3_busy_timeout(reader, 10000);
+  store->read_db_ = reader;
   return store;
 }
 
 Store::Store(sqlite3* db, const Clock& clock) : db_(db), clock_(clock) {}
 
-Store::~Store() { sqlite3_close(db_); }
+Store::~Store() {
+  sqlite3_close(read_db_);
+  sqlite3_close(db_);
+}
 
 void Store::migrate() {
   sqlite3_busy_timeout(db_, 10000);
@@ -404,8 +420,8 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
 }
 
 std::optional<JobRow> Store::job(std::int64_t id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, (std::string("SELECT ") + kJobColumns + ", " + kSpecColumns + " FROM jobs j" + kSpecJoin + " WHERE j.id = ?1").c_str());
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, (std::string("SELECT ") + kJobColumns + ", " + kSpecColumns + " FROM jobs j" + kSpecJoin + " WHERE j.id = ?1").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
   JobRow row = read_job(s);
@@ -414,12 +430,12 @@ std::optional<JobRow> Store::job(std::int64_t id) {
 }
 
 std::vector<JobRow> Store::jobs(const JobFilter& f) {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(read_mutex_);
   std::string sql = std::string("SELECT ") + kJobColumns + " FROM jobs j WHERE j.id > ?1";
   if (f.status) sql += " AND j.status = ?2";
   if (f.study) sql += " AND j.id IN (SELECT job_id FROM study_points WHERE study_id = ?3)";
   sql += " ORDER BY j.id LIMIT ?4";
-  Stmt s(db_, sql.c_str());
+  Stmt s(read_db_, sql.c_str());
   s.bind(1, f.after_id);
   if (f.status) s.bind(2, std::string(to_string(*f.status)));
   if (f.study) s.bind(3, *f.study);
@@ -430,27 +446,30 @@ std::vector<JobRow> Store::jobs(const JobFilter& f) {
 }
 
 std::optional<StudyRow> Store::study(std::int64_t id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, (std::string("SELECT ") + kStudyColumns + " FROM studies WHERE id = ?1").c_str());
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, (std::string("SELECT ") + kStudyColumns + " FROM studies WHERE id = ?1").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
   return read_study(s);
 }
 
 std::vector<StudyRow> Store::studies() {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, (std::string("SELECT ") + kStudyColumns + " FROM studies ORDER BY id DESC").c_str());
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, (std::string("SELECT ") + kStudyColumns + " FROM studies ORDER BY id DESC").c_str());
   std::vector<StudyRow> out;
   while (s.step()) out.push_back(read_study(s));
   return out;
 }
 
-std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64_t offset, std::int64_t limit) {
-  std::lock_guard lock(mutex_);
-  const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + kResultColumns +
+std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64_t offset, std::int64_t limit, ResultDetail detail) {
+  std::lock_guard lock(read_mutex_);
+  // The summary-only form selects NULL for r.result: parsing each point's result document (a crack
+  // run's history of every step) was most of a status page's time.
+  const std::string results = detail == ResultDetail::full ? std::string(kResultColumns) : kResultSummaryColumns;
+  const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + results +
                           " FROM study_points p JOIN jobs j ON j.id = p.job_id LEFT JOIN results r ON r.job_id = j.id"
                           " WHERE p.study_id = ?1 ORDER BY p.point LIMIT ?3 OFFSET ?2";
-  Stmt s(db_, sql.c_str());
+  Stmt s(read_db_, sql.c_str());
   s.bind(1, study_id).bind(2, std::max<std::int64_t>(0, offset)).bind(3, limit < 0 ? std::int64_t(-1) : limit);
   std::vector<StudyPointRow> out;
   while (s.step()) {
@@ -465,8 +484,8 @@ std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64
 }
 
 StatusCounts Store::study_counts(std::int64_t study_id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_,
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_,
          "SELECT j.status, count(*) FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 "
          "GROUP BY j.status");
   s.bind(1, study_id);
@@ -491,16 +510,16 @@ SpecStorage Store::spec_storage() {
 }
 
 std::optional<ResultRow> Store::result(std::int64_t job_id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, (std::string("SELECT ") + kResultColumns + " FROM results r WHERE r.job_id = ?1").c_str());
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, (std::string("SELECT ") + kResultColumns + " FROM results r WHERE r.job_id = ?1").c_str());
   s.bind(1, job_id);
   if (s.step()) return read_result(s);
   return std::nullopt;
 }
 
 json Store::history(std::int64_t job_id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, "SELECT record FROM history WHERE job_id = ?1 ORDER BY step");
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, "SELECT record FROM history WHERE job_id = ?1 ORDER BY step");
   s.bind(1, job_id);
   json out = json::array();
   while (s.step()) out.push_back(s.js(0));
@@ -508,15 +527,15 @@ json Store::history(std::int64_t job_id) {
 }
 
 int Store::result_count() {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, "SELECT count(*) FROM results");
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, "SELECT count(*) FROM results");
   s.step();
   return static_cast<int>(s.i64(0));
 }
 
 std::vector<std::string> Store::result_paths() {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_, "SELECT h5_path FROM results");
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_, "SELECT h5_path FROM results");
   std::vector<std::string> out;
   while (s.step()) out.push_back(s.text(0));
   return out;
@@ -824,8 +843,8 @@ int Store::expire_foreign_leases(const std::string& owner_prefix) {
 }
 
 json Store::attempts(std::int64_t job_id) {
-  std::lock_guard lock(mutex_);
-  Stmt s(db_,
+  std::lock_guard lock(read_mutex_);
+  Stmt s(read_db_,
          "SELECT attempt, owner, started_at, finished_at, outcome, detail, exit_code, signal, wall_s, cpu_s, max_rss_kb "
          "FROM attempts WHERE job_id = ?1 ORDER BY attempt");
   s.bind(1, job_id);

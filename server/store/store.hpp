@@ -194,8 +194,12 @@ class Store {
   std::optional<StudyRow> study(std::int64_t id);
   /// Every study, newest first (GET /v1/studies, the dashboard's list).
   std::vector<StudyRow> studies();
+  /// What study_points reads of each stored result: everything, or the summary and the run
+  /// figures only (the result document, a crack run's whole history, left null: status pages).
+  enum class ResultDetail { full, summary };
   /// The study's points in point order: all of them, or limit (>= 0) of them from offset on.
-  std::vector<StudyPointRow> study_points(std::int64_t study_id, std::int64_t offset = 0, std::int64_t limit = -1);
+  std::vector<StudyPointRow> study_points(std::int64_t study_id, std::int64_t offset = 0, std::int64_t limit = -1,
+                                          ResultDetail detail = ResultDetail::full);
   StatusCounts study_counts(std::int64_t study_id);
   /// How the specs are stored (tests and benchmarks of large studies).
   SpecStorage spec_storage();
@@ -262,6 +266,8 @@ class Store {
                           const std::string& scene, int max_attempts);
 
   sqlite3* db_;
+  sqlite3* read_db_ = nullptr;  // read-only: job, jobs, study, studies, study_points, study_counts, result, history, attempts
+  std::mutex read_mutex_;
   const Clock& clock_;
   std::mutex mutex_;
 };

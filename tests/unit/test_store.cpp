@@ -2,7 +2,11 @@
 // cancel, listing with a cursor, and persistence across reopen.
 #include <gtest/gtest.h>
 
+#include <sqlite3.h>
+
+#include <atomic>
 #include <chrono>
+#include <thread>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -241,6 +245,61 @@ TEST_F(StoreTest, StudiesReuseJobsAndCount) {
   JobFilter f;
   f.study = s.id;
   EXPECT_EQ(store->jobs(f).size(), 2u);
+}
+
+// A status page reads each point's summary and run figures, not its result document.
+TEST_F(StoreTest, StudyPointsReadTheSummaryWithoutTheResultDocumentWhenAsked) {
+  std::vector<StudyPointInput> points = {{{{"/x", 1}}, job_with("q0")}, {{{"/x", 2}}, job_with("q1")}};
+  const auto s = store->submit_study("summary-study", {{"mode", "zip"}}, "zip", points, false);
+  auto c = store->claim("w", 10);
+  ASSERT_TRUE(store->complete(*c, record(0.75)));
+  const auto full = store->study_points(s.id);
+  const auto brief = store->study_points(s.id, 0, -1, Store::ResultDetail::summary);
+  ASSERT_EQ(full.size(), 2u);
+  ASSERT_EQ(brief.size(), 2u);
+  ASSERT_TRUE(full[0].result && brief[0].result);
+  EXPECT_EQ(full[0].result->result["e_r"][0], 0.75);
+  EXPECT_TRUE(brief[0].result->result.is_null());
+  EXPECT_EQ(brief[0].result->summary["e_r"][0], 0.75);
+  EXPECT_DOUBLE_EQ(brief[0].result->stats.cpu_s, 0.25);
+  EXPECT_EQ(brief[0].result->stats.max_rss_kb, 1234);
+  EXPECT_FALSE(brief[1].result);  // the second point has no result yet
+  EXPECT_EQ(brief[1].job.status, JobStatus::queued);
+}
+
+// Reads use their own connection: while a write waits for SQLite's write lock (held here by
+// another connection, as a long commit would hold it), job and study reads still answer, from the
+// last committed state, and the write goes through once the lock is free.
+TEST_F(StoreTest, ReadsDoNotWaitForAWriteInProgress) {
+  std::vector<StudyPointInput> points = {{{{"/x", 1}}, job_with("r0")}};
+  const auto s = store->submit_study("read-study", {{"mode", "zip"}}, "zip", points, false);
+  const auto id = store->study_points(s.id)[0].job.id;
+  sqlite3* other = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "db.sqlite").c_str(), &other), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(other, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK);
+  std::atomic<bool> written{false};
+  std::thread writer([&] {
+    store->submit_job(job_with("r1"), false);  // waits for the write lock (busy time-out 10 s)
+    written = true;
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto job = store->job(id);
+  const auto rows = store->study_points(s.id);
+  const auto counts = store->study_counts(s.id);
+  const double read_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_FALSE(written) << "the write did not wait for the lock: the test proves nothing";
+  ASSERT_TRUE(job);
+  EXPECT_EQ(job->status, JobStatus::queued);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(counts.at("queued"), 1);
+  EXPECT_LT(read_s, 1.0);
+  ASSERT_EQ(sqlite3_exec(other, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
+  writer.join();
+  sqlite3_close(other);
+  EXPECT_TRUE(written);
+  JobFilter all;
+  EXPECT_EQ(store->jobs(all).size(), 2u);  // the second job, once the lock was free
 }
 
 TEST(StorePersistence, StateSurvivesReopen) {
