@@ -195,8 +195,8 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
   return points;
 }
 
-Outcome<NewJob> prepare_job(const json& spec_doc) {
-  auto spec = parse_spec(spec_doc);
+Outcome<NewJob> prepare_job(const json& spec_doc, ExpressionCheckMemo* memo) {
+  auto spec = parse_spec(spec_doc, memo);
   if (!spec) return spec.errors();
   NewJob job;
   job.spec_hash = spec_hash(*spec);
@@ -212,12 +212,13 @@ namespace {
 std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<SweepPoint>& points,
                                                          const std::vector<std::size_t>& which) {
   std::vector<std::optional<Outcome<NewJob>>> out(points.size());
+  ExpressionCheckMemo memo;  // the points of a study mostly share their displacement expressions
   std::atomic<std::size_t> next{0};
   std::mutex failed_mutex;
   std::exception_ptr failed;  // the first exception of any thread, rethrown to the caller
   auto work = [&] {
     try {
-      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec));
+      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec, &memo));
     } catch (...) {
       std::lock_guard lock(failed_mutex);
       if (!failed) failed = std::current_exception();

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/error.hpp"
+#include "spec/spec.hpp"
 #include "store/store.hpp"
 
 namespace ccmpd::server {
@@ -33,7 +34,7 @@ struct SweepPoint {
 Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max_points = 10000);
 
 /// A single spec checked and resolved into the job to create (hash of the resolved spec).
-Outcome<NewJob> prepare_job(const json& spec_doc);
+Outcome<NewJob> prepare_job(const json& spec_doc, ExpressionCheckMemo* memo = nullptr);
 
 struct PreparedStudy {
   std::string hash;   // over the mode, the points' values and their spec hashes

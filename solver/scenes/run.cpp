@@ -8,7 +8,7 @@
 
 namespace ccmpd {
 
-Outcome<Spec> parse_spec(const nlohmann::json& doc) { return parse_spec(doc, builtin_scenes()); }
+Outcome<Spec> parse_spec(const nlohmann::json& doc, ExpressionCheckMemo* memo) { return parse_spec(doc, builtin_scenes(), memo); }
 
 Outcome<Spec> parse_spec_text(const std::string& text) { return parse_spec_text(text, builtin_scenes()); }
 

@@ -13,7 +13,7 @@
 namespace ccmpd {
 
 /// parse_spec against the built-in scenes (scenes/builtin_scenes.hpp).
-Outcome<Spec> parse_spec(const nlohmann::json& doc);
+Outcome<Spec> parse_spec(const nlohmann::json& doc, ExpressionCheckMemo* memo = nullptr);
 /// parse_spec_text against the built-in scenes.
 Outcome<Spec> parse_spec_text(const std::string& text);
 

@@ -127,7 +127,7 @@ std::vector<double> numbers(const json& array) {
 }
 
 // Rules every scene shares: dimensions agree, exactly one of horizon and m, the expressions parse.
-void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
+void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors, ExpressionCheckMemo* memo) {
   const json& d = spec.doc;
   spec.dim = scene.dim;
   const json& grid = d["grid"];
@@ -230,6 +230,9 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors) {
       for (const auto& [k, v] : disp["params"].items()) spec.displacement.params[k] = v.get<double>();
     if (static_cast<int>(spec.displacement.u.size()) != scene.dim) {
       errors.push_back({"/displacement/u", "needs one expression per component: " + std::to_string(scene.dim) + " for scene " + spec.scene});
+    } else if (memo != nullptr) {
+      const auto found = memo->errors(spec.displacement.u, spec.displacement.params);
+      errors.insert(errors.end(), found.begin(), found.end());
     } else {
       auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
       if (!field) errors.insert(errors.end(), field.errors().begin(), field.errors().end());
@@ -262,7 +265,27 @@ void resolve_defaults(json& d, int dim) {
 
 }  // namespace
 
-Outcome<Spec> parse_spec(const json& doc, const SceneRegistry& scenes) {
+std::vector<Error> ExpressionCheckMemo::errors(const std::vector<std::string>& u, const std::map<std::string, double>& params) {
+  // The key holds every expression and every parameter's exact value (json writes doubles so that
+  // they read back the same).
+  const std::string key = json{{"u", u}, {"params", params}}.dump();
+  {
+    std::lock_guard lock(mutex_);
+    if (auto it = seen_.find(key); it != seen_.end()) return it->second;
+  }
+  std::vector<Error> found;
+  auto field = ExpressionField::compile(u, params);
+  if (!field) found = field.errors();
+  std::lock_guard lock(mutex_);
+  return seen_.emplace(key, std::move(found)).first->second;
+}
+
+std::size_t ExpressionCheckMemo::compiled() const {
+  std::lock_guard lock(mutex_);
+  return seen_.size();
+}
+
+Outcome<Spec> parse_spec(const json& doc, const SceneRegistry& scenes, ExpressionCheckMemo* memo) {
   if (!doc.is_object()) return Error{"", "the spec must be a JSON object"};
   auto errors = schema_errors(doc);
   if (!errors.empty()) return errors;
@@ -273,7 +296,7 @@ Outcome<Spec> parse_spec(const json& doc, const SceneRegistry& scenes) {
   if (scene == nullptr) return Error{"/scene", "unknown scene '" + spec.scene + "'"};
   spec.doc = doc;
   resolve_defaults(spec.doc, scene->dim);
-  check_common(spec, *scene, errors);
+  check_common(spec, *scene, errors, memo);
   if (!errors.empty()) return errors;
   if (scene->check != nullptr) {
     auto more = scene->check(spec);

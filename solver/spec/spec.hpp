@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include <map>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -52,9 +53,24 @@ struct Spec {
   Displacement displacement;
 };
 
+/// Remembers what compiling a set of displacement expressions with their parameters gave, for
+/// checking many specs that share them (the points of a study sweep something else): muparser's
+/// compile is most of the time of a check. Thread-safe; one per batch of specs.
+class ExpressionCheckMemo {
+ public:
+  /// The errors of ExpressionField::compile(u, params): computed once per distinct (u, params).
+  std::vector<Error> errors(const std::vector<std::string>& u, const std::map<std::string, double>& params);
+  std::size_t compiled() const;  // distinct (u, params) compiled so far
+
+ private:
+  mutable std::mutex mutex_;
+  std::map<std::string, std::vector<Error>> seen_;
+};
+
 /// Parses and checks a spec document: JSON Schema (schemas/spec.schema.json), then the common and
 /// scene-specific semantic rules of the scene it names in `scenes`. Every error names its JSON Pointer.
-Outcome<Spec> parse_spec(const nlohmann::json& doc, const SceneRegistry& scenes);
+/// With `memo`, equal displacement expressions are compiled once across calls (same errors).
+Outcome<Spec> parse_spec(const nlohmann::json& doc, const SceneRegistry& scenes, ExpressionCheckMemo* memo = nullptr);
 
 /// Parses JSON text without throwing. A syntax error, or a number that overflows a double (1e999),
 /// is one error naming the JSON Pointer of the value where parsing stopped ("" at the top level).

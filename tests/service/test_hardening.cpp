@@ -706,11 +706,10 @@ TEST(StudyStorage, ASchema2DatabaseIsMigrated) {
   }
 }
 
-// The documented limit, 10,000 points, is answered well within the 5 s every request gets (the
-// hostile requests' bound) for equal values (one spec checked: about 1 s on 2 loaded cores). Each
-// distinct point is checked on its own, its displacement expressions compiled (most of the 2-4 s
-// that 10,000 distinct points take there): bounded at twice the limit so as not to fail on a busy
-// machine.
+// The documented limit, 10,000 points, is answered within the 5 s every request gets (the hostile
+// requests' bound), for equal values (one spec checked) and for distinct ones (each checked, the
+// shared displacement expressions compiled once: ExpressionCheckMemo; 0.6-0.7 s on 2 cores, where
+// compiling them per point took 1.5-4.7 s).
 TEST(Http, ATenThousandPointStudyIsAnsweredInTime) {
   TestServer s(opts_no_workers());
   auto c = s.client();
@@ -726,7 +725,7 @@ TEST(Http, ATenThousandPointStudyIsAnsweredInTime) {
     ASSERT_TRUE(r);
     ASSERT_EQ(r->status, 202) << r->body;
     EXPECT_EQ(json::parse(r->body)["points"], 10000);
-    EXPECT_LT(took, distinct ? 10.0 : 5.0) << (distinct ? "distinct" : "equal");
+    EXPECT_LT(took, 5.0) << (distinct ? "distinct" : "equal");
     const json page = json::parse(c.Get((r->get_header_value("Location") + "?limit=100").c_str())->body);
     EXPECT_EQ(page["total_points"], 10000);
     EXPECT_EQ(page["counts"]["queued"], 10000);

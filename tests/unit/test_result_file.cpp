@@ -169,7 +169,9 @@ TEST(ResultFile, Bar1dRoundTrip) {
   EXPECT_EQ((*doc)["summary"]["nodes"].get<double>(), static_cast<double>(r.nodes));
   EXPECT_EQ((*doc)["code_version"], code_version());
   EXPECT_EQ((*doc)["summary"]["horizon"].get<double>(), r.horizon);
-  if (r.F_analytical) EXPECT_EQ((*doc)["summary"]["F_analytical"].get<std::vector<double>>(), *r.F_analytical);
+  if (r.F_analytical) {
+    EXPECT_EQ((*doc)["summary"]["F_analytical"].get<std::vector<double>>(), *r.F_analytical);
+  }
   EXPECT_FALSE(doc->contains("job_id"));
 
   // XDMF for a scene without cells: one Polyvertex grid, X from /nodes/coordinates, Y = Z = zeros.

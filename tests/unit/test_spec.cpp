@@ -95,3 +95,30 @@ TEST(SnapshotSteps, ListedStepsAloneUnlessEveryIsGiven) {
   EXPECT_EQ(snapshot_steps(doc(R"({})"), 25, 10), (std::vector<int>{2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 25}));
   EXPECT_EQ(snapshot_steps(doc(R"({"snapshots": {"every": 0}})"), 8, 10), (std::vector<int>{8}));
 }
+
+// A memo compiles each distinct (expressions, parameters) once and gives the same errors as
+// compiling every time: a study's points share their displacement, only dx or m differ.
+TEST(Spec, ExpressionCheckMemoCompilesEachDistinctDisplacementOnce) {
+  ExpressionCheckMemo memo;
+  auto doc = case_e();
+  for (double dx : {1.0, 0.5, 0.25}) {
+    doc["grid"]["dx"] = dx;
+    doc["horizon"] = 3.0;
+    EXPECT_TRUE(parse_spec(doc, &memo).ok()) << dx;
+  }
+  EXPECT_EQ(memo.compiled(), 1u);
+  doc["displacement"]["params"]["a"] = 0.0002;  // another parameter value: another compile
+  EXPECT_TRUE(parse_spec(doc, &memo).ok());
+  EXPECT_EQ(memo.compiled(), 2u);
+  auto bad = case_e();
+  bad["displacement"]["u"][0] = "x +* a";
+  const auto plain = parse_spec(bad), first = parse_spec(bad, &memo), again = parse_spec(bad, &memo);
+  ASSERT_FALSE(plain.ok());
+  ASSERT_FALSE(first.ok());
+  ASSERT_FALSE(again.ok());
+  EXPECT_EQ(memo.compiled(), 3u);
+  ASSERT_EQ(again.errors().size(), plain.errors().size());
+  EXPECT_EQ(again.errors().front().pointer, plain.errors().front().pointer);
+  EXPECT_EQ(again.errors().front().reason, plain.errors().front().reason);
+  EXPECT_EQ(first.errors().front().reason, plain.errors().front().reason);
+}
