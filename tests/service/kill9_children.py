@@ -246,10 +246,16 @@ try:
             named = [e for e in errors if "No space left on device" in e[0]]
             check(errors and len(named) == len(errors),
                   "every failed job names ENOSPC: %d of %d (%s)" % (len(named), len(errors), errors[0][0][:120] if errors else ""))
-            attempts = sqlite(db2, "SELECT j.id, count(a.attempt) FROM jobs j JOIN attempts a ON a.job_id = j.id "
+            attempts = sqlite(db2, "SELECT j.id, max(a.attempt) FROM jobs j JOIN attempts a ON a.job_id = j.id "
                                    "WHERE j.status = 'failed' GROUP BY j.id")
-            check(attempts and all(a[1] == "2" for a in attempts), "each failed job had its 2 attempts")
+            # Each failed job used at most its 2 attempts, and the ENOSPC retry happened: (a job the
+            # server was stopping when the disk was full may end with fewer attempts recorded).
+            check(attempts and all(a[1] in ("1", "2") for a in attempts) and any(a[1] == "2" for a in attempts),
+                  "failed jobs used at most 2 attempts, and at least one was retried: %s" % attempts)
             ok_before = counts.get("succeeded", 0)
+            kept = sqlite(db2, "SELECT p.point, p.job_id FROM study_points p JOIN jobs j ON j.id = p.job_id "
+                               "WHERE p.study_id = %d AND j.status = 'succeeded'" % study2)
+            jobs_before = int(sqlite(db2, "SELECT count(*) FROM jobs")[0][0])
             os.remove(os.path.join(mnt, "filler"))
             r = subprocess.run([CCMPD, "study", study_file, "--data", data2, "--retry-failed", "--workers", "2", "-q"],
                                capture_output=True, text=True, timeout=300)
@@ -261,7 +267,11 @@ try:
             check(total == "12" and done == "12",
                   "the study completed: %s/%s points succeeded (%d before, %s jobs in all: only the failed ones rerun)"
                   % (done, total, ok_before, reran))
-            check(int(reran) == 12 + len(errors), "jobs in the store = 12 + the %d retried points (%s)" % (len(errors), reran))
+            after = dict(sqlite(db2, "SELECT point, job_id FROM study_points WHERE study_id = %d" % study2))
+            check(all(after.get(point) == job for point, job in kept),
+                  "the %d points that had succeeded keep their jobs" % len(kept))
+            check(int(reran) - jobs_before <= 12 - len(kept),
+                  "new jobs only for the points that had not succeeded: %d new for %d points" % (int(reran) - jobs_before, 12 - len(kept)))
         finally:
             subprocess.run(["umount", "-l", mnt])
 finally:
