@@ -230,12 +230,10 @@ void check_common(Spec& spec, const Scene& scene, std::vector<Error>& errors, Ex
       for (const auto& [k, v] : disp["params"].items()) spec.displacement.params[k] = v.get<double>();
     if (static_cast<int>(spec.displacement.u.size()) != scene.dim) {
       errors.push_back({"/displacement/u", "needs one expression per component: " + std::to_string(scene.dim) + " for scene " + spec.scene});
-    } else if (memo != nullptr) {
-      const auto found = memo->errors(spec.displacement.u, spec.displacement.params);
-      errors.insert(errors.end(), found.begin(), found.end());
     } else {
-      auto field = ExpressionField::compile(spec.displacement.u, spec.displacement.params);
-      if (!field) errors.insert(errors.end(), field.errors().begin(), field.errors().end());
+      ExpressionCheckMemo own;  // no caller's memo: this spec's one compile
+      const auto found = (memo != nullptr ? *memo : own).errors(spec.displacement.u, spec.displacement.params);
+      errors.insert(errors.end(), found.begin(), found.end());
     }
   }
 }
