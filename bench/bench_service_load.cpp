@@ -86,19 +86,19 @@ int main(int argc, char** argv) {
   std::string binary = argc > 1 && argv[1][0] != '-' ? argv[1] : std::string(CCMPD_BINARY);
   int pollers = 50, threads = 64, workers = 1, job_nice = 10;
   double seconds = 10;
-  for (int i = 1; i + 1 < argc; ++i) {
+  double refine = 20000;  // --refine: dx = 1/refine (20000: about 0.25 s a job)
+  bool idle = false;
+  for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--pollers") pollers = std::atoi(argv[++i]);
+    if (a == "--idle") idle = true;
+    else if (i + 1 >= argc) break;
+    else if (a == "--pollers") pollers = std::atoi(argv[++i]);
     else if (a == "--seconds") seconds = std::atof(argv[++i]);
     else if (a == "--http-threads") threads = std::atoi(argv[++i]);
     else if (a == "--workers") workers = std::atoi(argv[++i]);
     else if (a == "--job-nice") job_nice = std::atoi(argv[++i]);
+    else if (a == "--refine") refine = std::atof(argv[++i]);
   }
-  double refine = 20000;  // --refine: dx = 1/refine (20000: about 0.25 s a job)
-  for (int i = 1; i + 1 < argc; ++i)
-    if (std::string(argv[i]) == "--refine") refine = std::atof(argv[i + 1]);
-  bool idle = false;
-  for (int i = 1; i < argc; ++i) idle = idle || std::string(argv[i]) == "--idle";
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccmpd-load-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const std::string port_file = (dir / "port").string();
