@@ -48,6 +48,7 @@ set_tests_properties(cli_result_readers PROPERTIES SKIP_RETURN_CODE 77)
 # files; HTTP integration tests on an ephemeral 127.0.0.1 port; the durability and README scripts.
 add_executable(ccmpd_service_tests
   unit/test_store.cpp
+  unit/test_answer_cache.cpp
   unit/test_sweep.cpp
   unit/test_report.cpp
   unit/test_trade_off.cpp

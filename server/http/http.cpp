@@ -17,6 +17,7 @@
 #include <regex>
 #include <sstream>
 
+#include "http/answer_cache.hpp"
 #include "http/compare_routes.hpp"
 #include "http/field_routes.hpp"
 #include "jobs/attempt.hpp"
@@ -239,6 +240,7 @@ struct HttpService::Impl {
   std::chrono::steady_clock::time_point last_probe;
   std::string last_failure;
   int port = -1;
+  AnswerCache answers;
 
   Impl(Store& s, HttpConfig c, std::function<void()> notify, int n)
       : store(s), config(std::move(c)), on_submit(std::move(notify)), workers(n) {}
@@ -416,6 +418,43 @@ struct HttpService::Impl {
     return why;
   }
 
+  /// The cache key of a GET: its path and its query, parameter by parameter.
+  static std::string answer_key(const httplib::Request& req) {
+    std::string key = req.path;
+    key += '?';
+    for (const auto& [name, value] : req.params) {
+      key += name;
+      key += '=';
+      key += value;
+      key += '&';
+    }
+    return key;
+  }
+
+  /// A GET route whose answers are a function of the store and the request's path and query only:
+  /// its 200 answers are kept until the store changes, and built once when many ask at once
+  /// (AnswerCache). The store's version is read before the handler runs, so an answer built
+  /// across a commit is already stale when kept.
+  void get_from_store(const std::string& pattern, httplib::Server::Handler handler) {
+    server.Get(pattern, [this, handler = std::move(handler)](const httplib::Request& req, httplib::Response& res) {
+      const std::optional<std::uint64_t> version = store.data_version();
+      if (!version) return handler(req, res);
+      const auto kept = answers.find_or_build(answer_key(req), *version, [&]() -> std::optional<KeptAnswer> {
+        const httplib::Headers before = res.headers;
+        handler(req, res);
+        if (res.status != 200) return std::nullopt;
+        KeptAnswer answer{res.status, res.body, {}};
+        for (const auto& [name, value] : res.headers)
+          if (before.find(name) == before.end()) answer.headers.emplace_back(name, value);
+        return answer;
+      });
+      if (!kept) return;  // built here: res holds the answer
+      res.status = kept->status;
+      for (const auto& [name, value] : kept->headers) res.set_header(name, value);
+      res.body = kept->body;
+    });
+  }
+
   void routes() {
     using httplib::Request;
     using httplib::Response;
@@ -425,7 +464,9 @@ struct HttpService::Impl {
       if (const std::string why = write_failure(); !why.empty())
         return send_json(res, 503, {{"status", "degraded"}, {"store", "read-only"}, {"detail", why}, {"code_version", code_version()},
                                     {"workers", workers}});
-      send_json(res, 200, {{"status", "ok"}, {"store", "writable"}, {"code_version", code_version()}, {"workers", workers}});
+      const AnswerCache::Counts kept = answers.counts();
+      send_json(res, 200, {{"status", "ok"}, {"store", "writable"}, {"code_version", code_version()}, {"workers", workers},
+                           {"answer_cache", {{"hits", kept.hits}, {"misses", kept.misses}, {"waits", kept.waits}, {"answers", kept.answers}, {"bytes", kept.bytes}}}});
     });
 
     server.Get("/v1/schemas/spec", [](const Request&, Response& res) {
@@ -453,7 +494,7 @@ struct HttpService::Impl {
       send_json(res, 202, {{"id", ref}, {"status", submitted->status}, {"existing", submitted->existing}});
     });
 
-    server.Get("/v1/jobs", [this](const Request& req, Response& res) {
+    get_from_store("/v1/jobs", [this](const Request& req, Response& res) {
       JobFilter f;
       if (req.has_param("status")) {
         f.status = parse_job_status(req.get_param_value("status"));
@@ -484,11 +525,11 @@ struct HttpService::Impl {
       send_json(res, 200, body);
     });
 
-    server.Get(R"(/v1/jobs/([^/]+))", [this](const Request& req, Response& res) {
+    get_from_store(R"(/v1/jobs/([^/]+))", [this](const Request& req, Response& res) {
       if (auto job = find_job(req, res)) send_json(res, 200, job_view(*job, true));
     });
 
-    server.Get(R"(/v1/jobs/([^/]+)/history)", [this](const Request& req, Response& res) {
+    get_from_store(R"(/v1/jobs/([^/]+)/history)", [this](const Request& req, Response& res) {
       if (auto job = find_job(req, res)) {
         send_json(res, 200, {{"id", job_ref(job->id)}, {"status", to_string(job->status)}, {"history", store.history(job->id)},
                              {"attempts", store.attempts(job->id)}});
@@ -525,7 +566,7 @@ struct HttpService::Impl {
       send_json(res, 202, {{"id", ref}, {"status", "submitted"}, {"points", submitted->points}, {"existing", submitted->existing}});
     });
 
-    server.Get(R"(/v1/studies/([^/]+))", [this](const Request& req, Response& res) {
+    get_from_store(R"(/v1/studies/([^/]+))", [this](const Request& req, Response& res) {
       auto study = find_study(req, res);
       if (!study) return;
       // ?offset=&limit= page the points; counts and done are always the whole study's.
@@ -571,7 +612,7 @@ struct HttpService::Impl {
       send_json(res, 200, body);
     });
 
-    server.Get(R"(/v1/studies/([^/]+)/report)", [this](const Request& req, Response& res) {
+    get_from_store(R"(/v1/studies/([^/]+)/report)", [this](const Request& req, Response& res) {
       auto study = find_study(req, res);
       if (!study) return;
       const json report = study_report(*study, store.study_points(study->id));

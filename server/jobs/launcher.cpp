@@ -56,8 +56,8 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
   ChildResult r;
   if (spec.argv.empty()) { r.start_error = "empty argv"; return r; }
 
-  // Everything the child needs is prepared before fork: between fork and exec only
-  // async-signal-safe calls are made (the parent has other threads).
+  // Everything the child needs is prepared before vfork: between vfork and exec the child only
+  // makes async-signal-safe system calls on what is prepared here (it runs on the parent's memory).
   std::vector<char*> argv;
   for (const auto& a : spec.argv) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
@@ -78,11 +78,24 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
     r.start_error = std::string("pipe: ") + std::strerror(errno);
     return r;
   }
+  rlimit cpu_limit{}, memory_limit{};
+  if (spec.limits.cpu_s > 0) {
+    cpu_limit.rlim_cur = static_cast<rlim_t>(std::ceil(spec.limits.cpu_s));
+    cpu_limit.rlim_max = cpu_limit.rlim_cur + 1;
+  }
+  if (spec.limits.memory_bytes > 0) memory_limit.rlim_cur = memory_limit.rlim_max = static_cast<rlim_t>(spec.limits.memory_bytes);
+  const int nice = spec.nice;
   const pid_t parent = ::getpid();
   const auto t0 = std::chrono::steady_clock::now();
-  const pid_t pid = ::fork();
+  // vfork, not fork: the child borrows the server's memory until execve instead of copying its page
+  // tables. fork held the server's memory map locked for 4-48 ms per job (measured under 50 pollers
+  // on the 2-vCPU VM), and every HTTP thread that touched a fresh page waited; the copy-on-write
+  // faults after it cost the pollers too. The child below only makes system calls on values
+  // prepared above, and no signal handler is installed in the service (SIGPIPE is ignored), so
+  // nothing runs in the child that could write the parent's memory.
+  const pid_t pid = ::vfork();
   if (pid < 0) {
-    r.start_error = std::string("fork: ") + std::strerror(errno);
+    r.start_error = std::string("vfork: ") + std::strerror(errno);
     for (int fd : {out_pipe[0], out_pipe[1], err_pipe[0], err_pipe[1], exec_pipe[0], exec_pipe[1]}) ::close(fd);
     return r;
   }
@@ -99,18 +112,9 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
     ::dup2(err_pipe[1], 2);
     const int devnull = ::open("/dev/null", O_RDONLY);
     if (devnull >= 0) ::dup2(devnull, 0);
-    if (spec.limits.cpu_s > 0) {
-      rlimit lim{};
-      lim.rlim_cur = static_cast<rlim_t>(std::ceil(spec.limits.cpu_s));
-      lim.rlim_max = lim.rlim_cur + 1;
-      ::setrlimit(RLIMIT_CPU, &lim);
-    }
-    if (spec.limits.memory_bytes > 0) {
-      rlimit lim{};
-      lim.rlim_cur = lim.rlim_max = static_cast<rlim_t>(spec.limits.memory_bytes);
-      ::setrlimit(RLIMIT_AS, &lim);
-    }
-    if (spec.nice > 0) ::setpriority(PRIO_PROCESS, 0, spec.nice);
+    if (cpu_limit.rlim_cur > 0) ::setrlimit(RLIMIT_CPU, &cpu_limit);
+    if (memory_limit.rlim_cur > 0) ::setrlimit(RLIMIT_AS, &memory_limit);
+    if (nice > 0) ::setpriority(PRIO_PROCESS, 0, nice);
     ::execve(argv[0], argv.data(), envp.data());
     const int err = errno;
     ssize_t ignored = ::write(exec_pipe[1], &err, sizeof err);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <condition_variable>
 #include <stdexcept>
 #include <utility>
 
@@ -132,6 +133,88 @@ ResultRow read_result(const Stmt& s, int c0 = 0) {
 
 }  // namespace
 
+/// Read-only connections, each lent to one read at a time. WAL lets each see the last commit while
+/// the writer commits. Why several: with one shared connection behind a mutex, a reader descheduled
+/// while holding it (job children on every core) made every other poller wait for it; under 50
+/// pollers the waits reached 240 ms (bench_service_load). The lending mutex is held only to pop and
+/// push a pointer.
+class Store::ReadConnections {
+ public:
+  static constexpr int kCount = 8;  // 7 lent for reads, 1 for data_version
+
+  class Lease {
+   public:
+    Lease(ReadConnections& pool, sqlite3* db) : pool_(pool), db_(db) {}
+    Lease(const Lease&) = delete;
+    Lease& operator=(const Lease&) = delete;
+    ~Lease() { pool_.give_back(db_); }
+    sqlite3* db() const { return db_; }
+
+   private:
+    ReadConnections& pool_;
+    sqlite3* db_;
+  };
+
+  ~ReadConnections() {
+    sqlite3_finalize(version_);
+    for (sqlite3* db : all_) sqlite3_close(db);
+  }
+
+  /// Opens kCount read-only connections to path; an Error naming the path when one cannot be opened.
+  std::optional<Error> open(const std::string& path) {
+    for (int i = 0; i < kCount; ++i) {
+      sqlite3* reader = nullptr;
+      if (sqlite3_open_v2(path.c_str(), &reader, SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK) {
+        std::string msg = reader ? sqlite3_errmsg(reader) : "out of memory";
+        sqlite3_close(reader);
+        return Error{"", "cannot open database " + path + " for reading: " + msg, ErrorKind::io};
+      }
+      sqlite3_busy_timeout(reader, 10000);
+      all_.push_back(reader);
+    }
+    // The last one is kept for data_version, with its statement prepared once.
+    if (sqlite3_prepare_v2(all_.back(), "PRAGMA data_version", -1, &version_, nullptr) != SQLITE_OK)
+      return Error{"", "cannot prepare PRAGMA data_version on " + path + ": " + sqlite3_errmsg(all_.back()), ErrorKind::io};
+    free_.assign(all_.begin(), all_.end() - 1);
+    return std::nullopt;
+  }
+
+  /// PRAGMA data_version on a connection of its own that only ever runs it: its value changes
+  /// exactly when another connection committed.
+  std::optional<std::uint64_t> data_version() {
+    std::lock_guard lock(version_mutex_);
+    if (!version_) return std::nullopt;
+    sqlite3_reset(version_);
+    if (sqlite3_step(version_) != SQLITE_ROW) return std::nullopt;
+    return static_cast<std::uint64_t>(sqlite3_column_int64(version_, 0));
+  }
+
+  /// A free connection, waiting for one when all are lent.
+  Lease lend() {
+    std::unique_lock lock(mutex_);
+    returned_.wait(lock, [this] { return !free_.empty(); });
+    sqlite3* db = free_.back();
+    free_.pop_back();
+    return Lease(*this, db);
+  }
+
+ private:
+  void give_back(sqlite3* db) {
+    {
+      std::lock_guard lock(mutex_);
+      free_.push_back(db);
+    }
+    returned_.notify_one();
+  }
+
+  std::vector<sqlite3*> all_;
+  std::vector<sqlite3*> free_;
+  std::mutex mutex_;
+  std::condition_variable returned_;
+  sqlite3_stmt* version_ = nullptr;
+  std::mutex version_mutex_;
+};
+
 Outcome<std::unique_ptr<Store>> Store::open(const std::string& path, const Clock& clock) {
   sqlite3* db = nullptr;
   const int rc = sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
@@ -147,24 +230,16 @@ Outcome<std::unique_ptr<Store>> Store::open(const std::string& path, const Clock
   } catch (const std::exception& e) {
     return Error{"", e.what(), ErrorKind::io};
   }
-  // A second, read-only connection for the listings and status pages: in WAL mode it reads the last
-  // committed state while the writer's connection commits (fsync included), so a poller never waits
-  // behind a worker's heartbeat or result transaction.
-  sqlite3* reader = nullptr;
-  if (sqlite3_open_v2(path.c_str(), &reader, SQLITE_OPEN_READONLY | SQLITE_OPEN_FULLMUTEX, nullptr) != SQLITE_OK) {
-    std::string msg = reader ? sqlite3_errmsg(reader) : "out of memory";
-    sqlite3_close(reader);
-    return Error{"", "cannot open database " + path + " for reading: " + msg, ErrorKind::io};
-  }
-  sqlite3_busy_timeout(reader, 10000);
-  store->read_db_ = reader;
+  // Read-only connections for the listings and status pages: a poller never waits behind a
+  // worker's heartbeat or result transaction (fsync included), nor behind another poller.
+  if (auto error = store->readers_->open(path)) return *error;
   return store;
 }
 
-Store::Store(sqlite3* db, const Clock& clock) : db_(db), clock_(clock) {}
+Store::Store(sqlite3* db, const Clock& clock) : db_(db), readers_(std::make_unique<ReadConnections>()), clock_(clock) {}
 
 Store::~Store() {
-  sqlite3_close(read_db_);
+  readers_.reset();
   sqlite3_close(db_);
 }
 
@@ -272,6 +347,8 @@ void Store::migrate() {
   exec_sql(db_, "UPDATE meta SET value = '3' WHERE key = 'schema_version'");
   tx.commit();
 }
+
+std::optional<std::uint64_t> Store::data_version() { return readers_->data_version(); }
 
 bool Store::healthy() {
   std::lock_guard lock(mutex_);
@@ -420,8 +497,8 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
 }
 
 std::optional<JobRow> Store::job(std::int64_t id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, (std::string("SELECT ") + kJobColumns + ", " + kSpecColumns + " FROM jobs j" + kSpecJoin + " WHERE j.id = ?1").c_str());
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), (std::string("SELECT ") + kJobColumns + ", " + kSpecColumns + " FROM jobs j" + kSpecJoin + " WHERE j.id = ?1").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
   JobRow row = read_job(s);
@@ -430,12 +507,12 @@ std::optional<JobRow> Store::job(std::int64_t id) {
 }
 
 std::vector<JobRow> Store::jobs(const JobFilter& f) {
-  std::lock_guard lock(read_mutex_);
+  const auto reader = readers_->lend();
   std::string sql = std::string("SELECT ") + kJobColumns + " FROM jobs j WHERE j.id > ?1";
   if (f.status) sql += " AND j.status = ?2";
   if (f.study) sql += " AND j.id IN (SELECT job_id FROM study_points WHERE study_id = ?3)";
   sql += " ORDER BY j.id LIMIT ?4";
-  Stmt s(read_db_, sql.c_str());
+  Stmt s(reader.db(), sql.c_str());
   s.bind(1, f.after_id);
   if (f.status) s.bind(2, std::string(to_string(*f.status)));
   if (f.study) s.bind(3, *f.study);
@@ -446,30 +523,30 @@ std::vector<JobRow> Store::jobs(const JobFilter& f) {
 }
 
 std::optional<StudyRow> Store::study(std::int64_t id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, (std::string("SELECT ") + kStudyColumns + " FROM studies WHERE id = ?1").c_str());
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), (std::string("SELECT ") + kStudyColumns + " FROM studies WHERE id = ?1").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
   return read_study(s);
 }
 
 std::vector<StudyRow> Store::studies() {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, (std::string("SELECT ") + kStudyColumns + " FROM studies ORDER BY id DESC").c_str());
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), (std::string("SELECT ") + kStudyColumns + " FROM studies ORDER BY id DESC").c_str());
   std::vector<StudyRow> out;
   while (s.step()) out.push_back(read_study(s));
   return out;
 }
 
 std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64_t offset, std::int64_t limit, ResultDetail detail) {
-  std::lock_guard lock(read_mutex_);
+  const auto reader = readers_->lend();
   // The summary-only form selects NULL for r.result: parsing each point's result document (a crack
   // run's history of every step) was most of a status page's time.
   const std::string results = detail == ResultDetail::full ? std::string(kResultColumns) : kResultSummaryColumns;
   const std::string sql = std::string("SELECT p.point, p.vals, ") + kJobColumns + ", " + results +
                           " FROM study_points p JOIN jobs j ON j.id = p.job_id LEFT JOIN results r ON r.job_id = j.id"
                           " WHERE p.study_id = ?1 ORDER BY p.point LIMIT ?3 OFFSET ?2";
-  Stmt s(read_db_, sql.c_str());
+  Stmt s(reader.db(), sql.c_str());
   s.bind(1, study_id).bind(2, std::max<std::int64_t>(0, offset)).bind(3, limit < 0 ? std::int64_t(-1) : limit);
   std::vector<StudyPointRow> out;
   while (s.step()) {
@@ -484,8 +561,8 @@ std::vector<StudyPointRow> Store::study_points(std::int64_t study_id, std::int64
 }
 
 StatusCounts Store::study_counts(std::int64_t study_id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_,
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(),
          "SELECT j.status, count(*) FROM study_points p JOIN jobs j ON j.id = p.job_id WHERE p.study_id = ?1 "
          "GROUP BY j.status");
   s.bind(1, study_id);
@@ -510,16 +587,16 @@ SpecStorage Store::spec_storage() {
 }
 
 std::optional<ResultRow> Store::result(std::int64_t job_id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, (std::string("SELECT ") + kResultColumns + " FROM results r WHERE r.job_id = ?1").c_str());
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), (std::string("SELECT ") + kResultColumns + " FROM results r WHERE r.job_id = ?1").c_str());
   s.bind(1, job_id);
   if (s.step()) return read_result(s);
   return std::nullopt;
 }
 
 json Store::history(std::int64_t job_id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, "SELECT record FROM history WHERE job_id = ?1 ORDER BY step");
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), "SELECT record FROM history WHERE job_id = ?1 ORDER BY step");
   s.bind(1, job_id);
   json out = json::array();
   while (s.step()) out.push_back(s.js(0));
@@ -527,15 +604,15 @@ json Store::history(std::int64_t job_id) {
 }
 
 int Store::result_count() {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, "SELECT count(*) FROM results");
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), "SELECT count(*) FROM results");
   s.step();
   return static_cast<int>(s.i64(0));
 }
 
 std::vector<std::string> Store::result_paths() {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_, "SELECT h5_path FROM results");
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(), "SELECT h5_path FROM results");
   std::vector<std::string> out;
   while (s.step()) out.push_back(s.text(0));
   return out;
@@ -843,8 +920,8 @@ int Store::expire_foreign_leases(const std::string& owner_prefix) {
 }
 
 json Store::attempts(std::int64_t job_id) {
-  std::lock_guard lock(read_mutex_);
-  Stmt s(read_db_,
+  const auto reader = readers_->lend();
+  Stmt s(reader.db(),
          "SELECT attempt, owner, started_at, finished_at, outcome, detail, exit_code, signal, wall_s, cpu_s, max_rss_kb "
          "FROM attempts WHERE job_id = ?1 ORDER BY attempt");
   s.bind(1, job_id);

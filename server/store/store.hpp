@@ -4,8 +4,9 @@
 // summaries and per-step histories. Every state change is one transaction; claims use
 // BEGIN IMMEDIATE so that two connections (or processes) never take the same job.
 //
-// A Store is one connection guarded by a mutex: the HTTP threads share one, each worker opens its
-// own. Nothing here knows about HTTP or processes.
+// A Store is one writing connection guarded by a mutex, plus a few read-only connections lent one
+// per read: the HTTP threads share one Store, each worker opens its own. Nothing here knows about
+// HTTP or processes.
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -176,6 +177,12 @@ class Store {
   /// True when a trivial query succeeds (GET /v1/health).
   bool healthy();
 
+  /// A number that changes whenever any connection (this Store's writer, a worker's Store, another
+  /// process) has committed to the database since the last call; equal numbers mean nothing
+  /// changed in between (SQLite's PRAGMA data_version on a connection kept for it). nullopt when
+  /// the database cannot be read. GET answers are cached on it (http/answer_cache.hpp).
+  std::optional<std::uint64_t> data_version();
+
   /// Creates a queued job, or (unless force) returns the live job (queued, running or succeeded)
   /// with the same spec hash.
   SubmitOutcome submit_job(const NewJob& job, bool force, int max_attempts = 3);
@@ -266,8 +273,10 @@ class Store {
                           const std::string& scene, int max_attempts);
 
   sqlite3* db_;
-  sqlite3* read_db_ = nullptr;  // read-only: job, jobs, study, studies, study_points, study_counts, result, history, attempts
-  std::mutex read_mutex_;
+  /// Read-only connections for job, jobs, study, studies, study_points, study_counts, result,
+  /// history and attempts (defined in store.cpp).
+  class ReadConnections;
+  std::unique_ptr<ReadConnections> readers_;
   const Clock& clock_;
   std::mutex mutex_;
 };

@@ -314,6 +314,48 @@ TEST(Http, StudyPointsArePagedCountsStayWhole) {
   }
 }
 
+// Status pages, job pages and listings are answered from the AnswerCache while the store is
+// unchanged, and never from it once anything committed (here: a worker's claim and heartbeat).
+TEST(Http, GetAnswersAreKeptUntilTheStoreChanges) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string page = r->get_header_value("Location") + "?limit=2";
+  auto cache_counts = [&] { return json::parse(c.Get("/v1/health")->body)["answer_cache"]; };
+  const json before = cache_counts();
+  const auto first = c.Get(page.c_str());
+  const auto second = c.Get(page.c_str());
+  ASSERT_EQ(first->status, 200);
+  ASSERT_EQ(second->status, 200);
+  EXPECT_EQ(second->body, first->body);
+  EXPECT_EQ(second->get_header_value("Content-Type"), "application/json");
+  const json after = cache_counts();
+  EXPECT_EQ(after["hits"].get<int>() - before["hits"].get<int>(), 1);
+  EXPECT_EQ(after["misses"].get<int>() - before["misses"].get<int>(), 1);
+  EXPECT_EQ(json::parse(first->body)["counts"]["queued"], 5);
+
+  // Another query of the same path is another answer.
+  const json whole = json::parse(c.Get(r->get_header_value("Location").c_str())->body);
+  EXPECT_EQ(whole["points"].size(), 5u);
+
+  // A worker claims point 0's job: the next answer shows it running.
+  const auto claim = s.store().claim("w-test", 60.0);
+  ASSERT_TRUE(claim);
+  const json running = json::parse(c.Get(page.c_str())->body);
+  EXPECT_EQ(running["counts"]["running"], 1);
+  EXPECT_EQ(running["counts"]["queued"], 4);
+  const std::string job_path = "/v1/jobs/" + running["points"][0]["job"].get<std::string>();
+  EXPECT_EQ(json::parse(c.Get(job_path.c_str())->body)["status"], "running");
+  EXPECT_EQ(json::parse(c.Get(job_path.c_str())->body)["progress"], 0.0);
+  ASSERT_TRUE(s.store().heartbeat(*claim, 60.0, 0.5, "solving"));
+  EXPECT_EQ(json::parse(c.Get(job_path.c_str())->body)["progress"], 0.5);
+  EXPECT_EQ(json::parse(c.Get(page.c_str())->body)["points"][0]["progress"], 0.5);
+  // Errors are not kept: a missing study answers 404 each time.
+  EXPECT_EQ(c.Get("/v1/studies/s99")->status, 404);
+  EXPECT_EQ(c.Get("/v1/studies/s99")->status, 404);
+}
+
 // POST /v1/studies/{id}/retry gives only the failed points a new job; the others keep theirs.
 TEST(Http, RetryRerunsOnlyTheFailedPoints) {
   TestServer s(opts_no_workers());

@@ -302,6 +302,29 @@ TEST_F(StoreTest, ReadsDoNotWaitForAWriteInProgress) {
   EXPECT_EQ(store->jobs(all).size(), 2u);  // the second job, once the lock was free
 }
 
+// data_version moves with every commit, this Store's or another connection's, and only then.
+TEST_F(StoreTest, DataVersionMovesExactlyWithCommits) {
+  const auto v0 = store->data_version();
+  ASSERT_TRUE(v0);
+  store->submit_job(job_with("v1"), false);
+  const auto v1 = store->data_version();
+  ASSERT_TRUE(v1);
+  EXPECT_NE(*v1, *v0);
+  JobFilter all;
+  EXPECT_EQ(store->jobs(all).size(), 1u);  // reads commit nothing
+  EXPECT_EQ(store->data_version(), v1);
+  EXPECT_EQ(store->data_version(), v1);
+  auto other = Store::open(dir / "db.sqlite", clock);  // a worker's connection
+  ASSERT_TRUE(other.ok());
+  EXPECT_EQ(store->data_version(), v1);
+  ASSERT_TRUE((*other)->claim("worker", 30.0));
+  const auto v2 = store->data_version();
+  ASSERT_TRUE(v2);
+  EXPECT_NE(*v2, *v1);
+  EXPECT_EQ(store->job(store->jobs(all)[0].id)->status, JobStatus::running);
+  EXPECT_EQ(store->data_version(), v2);
+}
+
 TEST(StorePersistence, StateSurvivesReopen) {
   TempDir dir;
   FakeClock clock;
