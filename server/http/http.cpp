@@ -634,7 +634,9 @@ struct HttpService::Impl {
     register_field_routes(server, store);
 
     // The dashboard: web-static/ at `/`, GET /v1/studies, /v1/examples, /v1/jobs/{id}/nodes.
-    register_web_routes(server, store);
+    register_web_routes(server, store, [this](const std::string& pattern, std::function<void(const httplib::Request&, httplib::Response&)> handler) {
+      get_from_store(pattern, std::move(handler));
+    });
   }
 
   void install() {

@@ -111,11 +111,11 @@ json examples() {
 
 }  // namespace
 
-void register_web_routes(httplib::Server& server, Store& store) {
+void register_web_routes(httplib::Server& server, Store& store, const StoreGet& get_from_store) {
   using httplib::Request;
   using httplib::Response;
 
-  server.Get("/v1/studies", [&store](const Request&, Response& res) {
+  get_from_store("/v1/studies", [&store](const Request&, Response& res) {
     json list = json::array();
     for (const auto& s : store.studies()) list.push_back(study_summary(store, s));
     send(res, 200, {{"studies", list}});

@@ -45,6 +45,54 @@ std::string self_executable() {
 
 namespace {
 
+/// What the child needs between vfork and execve, prepared by the parent.
+struct ChildSetup {
+  char** argv = nullptr;
+  char** envp = nullptr;
+  int out_fd = -1, err_fd = -1, exec_fd = -1;  // write ends: stdout, stderr, and execve's errno
+  pid_t parent = 0;
+  rlimit cpu_limit{}, memory_limit{};  // rlim_cur 0: no limit
+  int nice = 0;
+};
+
+/// The child between vfork and execve: it runs on the parent's memory (the parent waits), so it
+/// only makes system calls on the prepared values and never returns. On exec failure it writes
+/// errno to exec_fd.
+[[noreturn, gnu::noinline]] void child_after_vfork(const ChildSetup& s) {
+  ::setpgid(0, 0);
+  sigset_t none;
+  sigemptyset(&none);
+  ::sigprocmask(SIG_SETMASK, &none, nullptr);  // the service blocks SIGINT/SIGTERM in its threads
+  ::signal(SIGPIPE, SIG_DFL);
+  ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+  if (::getppid() != s.parent) ::_exit(127);
+  ::dup2(s.out_fd, 1);
+  ::dup2(s.err_fd, 2);
+  const int devnull = ::open("/dev/null", O_RDONLY);
+  if (devnull >= 0) ::dup2(devnull, 0);
+  if (s.cpu_limit.rlim_cur > 0) ::setrlimit(RLIMIT_CPU, &s.cpu_limit);
+  if (s.memory_limit.rlim_cur > 0) ::setrlimit(RLIMIT_AS, &s.memory_limit);
+  if (s.nice > 0) ::setpriority(PRIO_PROCESS, 0, s.nice);
+  ::execve(s.argv[0], s.argv, s.envp);
+  const int err = errno;
+  ssize_t ignored = ::write(s.exec_fd, &err, sizeof err);
+  (void)ignored;
+  ::_exit(127);
+}
+
+/// Starts the child: vfork, not fork. The child borrows the server's memory until execve instead of
+/// copying its page tables: fork held the server's memory map locked for 4-48 ms per job (measured
+/// under 50 pollers on the 2-vCPU VM), every HTTP thread that touched a fresh page waited, and the
+/// copy-on-write faults after it cost the pollers too. Kept to this small function so that no
+/// local of the caller lives across the vfork (the child shares the stack frame until it execs);
+/// no signal handler is installed in the service (SIGPIPE is ignored), so nothing but the child's
+/// own code runs before execve.
+[[gnu::noinline]] pid_t vfork_exec(const ChildSetup& s) {
+  const pid_t pid = ::vfork();
+  if (pid == 0) child_after_vfork(s);
+  return pid;
+}
+
 void close_fd(int& fd) {
   if (fd >= 0) ::close(fd);
   fd = -1;
@@ -56,8 +104,8 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
   ChildResult r;
   if (spec.argv.empty()) { r.start_error = "empty argv"; return r; }
 
-  // Everything the child needs is prepared before vfork: between vfork and exec the child only
-  // makes async-signal-safe system calls on what is prepared here (it runs on the parent's memory).
+  // Everything the child needs is prepared before vfork (ChildSetup): between vfork and exec the
+  // child only makes async-signal-safe system calls on it.
   std::vector<char*> argv;
   for (const auto& a : spec.argv) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
@@ -78,48 +126,26 @@ ChildResult PosixLauncher::run(const LaunchSpec& spec, ChildWatcher& watcher) {
     r.start_error = std::string("pipe: ") + std::strerror(errno);
     return r;
   }
-  rlimit cpu_limit{}, memory_limit{};
+  ChildSetup setup;
+  setup.argv = argv.data();
+  setup.envp = envp.data();
+  setup.out_fd = out_pipe[1];
+  setup.err_fd = err_pipe[1];
+  setup.exec_fd = exec_pipe[1];
+  setup.parent = ::getpid();
   if (spec.limits.cpu_s > 0) {
-    cpu_limit.rlim_cur = static_cast<rlim_t>(std::ceil(spec.limits.cpu_s));
-    cpu_limit.rlim_max = cpu_limit.rlim_cur + 1;
+    setup.cpu_limit.rlim_cur = static_cast<rlim_t>(std::ceil(spec.limits.cpu_s));
+    setup.cpu_limit.rlim_max = setup.cpu_limit.rlim_cur + 1;
   }
-  if (spec.limits.memory_bytes > 0) memory_limit.rlim_cur = memory_limit.rlim_max = static_cast<rlim_t>(spec.limits.memory_bytes);
-  const int nice = spec.nice;
-  const pid_t parent = ::getpid();
+  if (spec.limits.memory_bytes > 0)
+    setup.memory_limit.rlim_cur = setup.memory_limit.rlim_max = static_cast<rlim_t>(spec.limits.memory_bytes);
+  setup.nice = spec.nice;
   const auto t0 = std::chrono::steady_clock::now();
-  // vfork, not fork: the child borrows the server's memory until execve instead of copying its page
-  // tables. fork held the server's memory map locked for 4-48 ms per job (measured under 50 pollers
-  // on the 2-vCPU VM), and every HTTP thread that touched a fresh page waited; the copy-on-write
-  // faults after it cost the pollers too. The child below only makes system calls on values
-  // prepared above, and no signal handler is installed in the service (SIGPIPE is ignored), so
-  // nothing runs in the child that could write the parent's memory.
-  const pid_t pid = ::vfork();
+  const pid_t pid = vfork_exec(setup);
   if (pid < 0) {
     r.start_error = std::string("vfork: ") + std::strerror(errno);
     for (int fd : {out_pipe[0], out_pipe[1], err_pipe[0], err_pipe[1], exec_pipe[0], exec_pipe[1]}) ::close(fd);
     return r;
-  }
-  if (pid == 0) {
-    // Child.
-    ::setpgid(0, 0);
-    sigset_t none;
-    sigemptyset(&none);
-    ::sigprocmask(SIG_SETMASK, &none, nullptr);  // the service blocks SIGINT/SIGTERM in its threads
-    ::signal(SIGPIPE, SIG_DFL);
-    ::prctl(PR_SET_PDEATHSIG, SIGKILL);
-    if (::getppid() != parent) ::_exit(127);
-    ::dup2(out_pipe[1], 1);
-    ::dup2(err_pipe[1], 2);
-    const int devnull = ::open("/dev/null", O_RDONLY);
-    if (devnull >= 0) ::dup2(devnull, 0);
-    if (cpu_limit.rlim_cur > 0) ::setrlimit(RLIMIT_CPU, &cpu_limit);
-    if (memory_limit.rlim_cur > 0) ::setrlimit(RLIMIT_AS, &memory_limit);
-    if (nice > 0) ::setpriority(PRIO_PROCESS, 0, nice);
-    ::execve(argv[0], argv.data(), envp.data());
-    const int err = errno;
-    ssize_t ignored = ::write(exec_pipe[1], &err, sizeof err);
-    (void)ignored;
-    ::_exit(127);
   }
   // Parent.
   ::setpgid(pid, pid);  // also from here, so that the group exists before any kill

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <condition_variable>
 #include <stdexcept>
 #include <utility>
@@ -11,6 +12,12 @@
 #include "store/sqlite_statement.hpp"
 
 namespace ccmpd::server {
+
+namespace {
+/// The schema migrate() brings a database to (1: tables; 2: jobs.not_before, studies.cancelled_at;
+/// 3: spec_bases and jobs.spec_base).
+constexpr int kSchemaVersion = 3;
+}  // namespace
 
 const char* to_string(JobStatus status) {
   switch (status) {
@@ -249,8 +256,21 @@ void Store::migrate() {
   exec_sql(db_, "PRAGMA synchronous=FULL");
   exec_sql(db_, "PRAGMA foreign_keys=ON");
   Tx tx(db_);
+  exec_sql(db_, "CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL)");
+  {
+    // A database a newer ccmpd has migrated past this one's schema is left as it is: its rows
+    // may mean what this code does not know (schema 3 jobs hold patches a schema-2 reader would
+    // take for specs).
+    Stmt v(db_, "SELECT value FROM meta WHERE key = 'schema_version'");
+    if (v.step()) {
+      const std::string text = v.text(0);
+      const long found = std::strtol(text.c_str(), nullptr, 10);
+      if (found > kSchemaVersion)
+        throw std::runtime_error("the database has schema " + text + ", newer than this ccmpd's " + std::to_string(kSchemaVersion) +
+                                 " (a newer ccmpd wrote it): not opened, so as not to misread or change it");
+    }
+  }
   exec_sql(db_, R"sql(
-    CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
     CREATE TABLE IF NOT EXISTS jobs(
       id INTEGER PRIMARY KEY AUTOINCREMENT,
       spec_hash TEXT NOT NULL,
@@ -344,7 +364,7 @@ void Store::migrate() {
     while (cols.step()) has_spec_base = has_spec_base || cols.text(0) == "spec_base";
   }
   if (!has_spec_base) exec_sql(db_, "ALTER TABLE jobs ADD COLUMN spec_base INTEGER REFERENCES spec_bases(id)");
-  exec_sql(db_, "UPDATE meta SET value = '3' WHERE key = 'schema_version'");
+  exec_sql(db_, ("UPDATE meta SET value = '" + std::to_string(kSchemaVersion) + "' WHERE key = 'schema_version'").c_str());
   tx.commit();
 }
 

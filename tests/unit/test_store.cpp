@@ -325,6 +325,30 @@ TEST_F(StoreTest, DataVersionMovesExactlyWithCommits) {
   EXPECT_EQ(store->data_version(), v2);
 }
 
+// A database that a newer ccmpd migrated (schema 4) is refused with a reason, and left unchanged.
+TEST(StorePersistence, ADatabaseOfANewerSchemaIsRefused) {
+  TempDir dir;
+  FakeClock clock;
+  {
+    auto s = Store::open(dir / "db.sqlite", clock);
+    ASSERT_TRUE(s.ok());
+    (*s)->submit_job(job_with("kept"), false);
+  }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "db.sqlite").c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "UPDATE meta SET value = '4' WHERE key = 'schema_version'", nullptr, nullptr, nullptr), SQLITE_OK);
+  auto again = Store::open(dir / "db.sqlite", clock);
+  ASSERT_FALSE(again.ok());
+  EXPECT_NE(again.errors().front().reason.find("schema 4, newer than this ccmpd's 3"), std::string::npos)
+      << again.errors().front().reason;
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "SELECT value FROM meta WHERE key = 'schema_version'", -1, &st, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(st, 0)), "4");
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+}
+
 TEST(StorePersistence, StateSurvivesReopen) {
   TempDir dir;
   FakeClock clock;
