@@ -32,5 +32,7 @@ if events:
 n = r["numerics"]
 print(f"preconditioner: {n['pc_setups']} setups ({n['pc_setup_s']:.1f} s), {n['pc_rebuilds']} rebuilds; scheme 2: "
       f"{n['scheme2']['pc_setups']} setups, {n['scheme2']['pc_rebuilds']} rebuilds; worst residual {n['worst_residual']:.2g}")
+print(f"ranks split by row weight: {n.get('rank_splits', 0)} times (scheme 2: {n['scheme2'].get('rank_splits', 0)}); "
+      f"largest rank's non-zeros over the mean at the last solve: {n.get('row_share', 1.0):.3f}")
 print(f"timings: {json.dumps({k: round(v, 1) for k, v in r['timings'].items()})}")
 PY

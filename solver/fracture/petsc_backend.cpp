@@ -79,7 +79,7 @@ class PetscSolver final : public SystemSolver {
   ~PetscSolver() override {
     if (ksp_) KSPDestroy(&ksp_);
     if (A_) MatDestroy(&A_);
-    for (Vec* v : {&x_, &b_, &r_, &all_}) if (*v) VecDestroy(v);
+    for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
     if (to_all_) VecScatterDestroy(&to_all_);
     // The options database is the process's: take this spec's options out again.
     for (const auto& name : user_options_) PetscOptionsClearValue(nullptr, name.c_str());
@@ -87,8 +87,22 @@ class PetscSolver final : public SystemSolver {
 
   std::pair<std::size_t, std::size_t> owned_nodes(std::size_t nodes) const override {
     const auto r = static_cast<std::size_t>(rank_), s = static_cast<std::size_t>(size_);
+    if (bounds_.size() == s + 1 && bounds_.back() == nodes) return {bounds_[r], bounds_[r + 1]};
     return {nodes * r / s, nodes * (r + 1) / s};
   }
+
+  void split_nodes(std::vector<std::size_t> bounds) override {
+    bounds_ = std::move(bounds);
+    // The next solve builds everything for the new local sizes, the preconditioner cold.
+    if (ksp_) KSPDestroy(&ksp_);
+    for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
+    if (to_all_) VecScatterDestroy(&to_all_);
+    cold_iterations_ = -1;
+    ++splits_;
+  }
+
+  int rank() const override { return rank_; }
+  int ranks() const override { return size_; }
 
   std::optional<std::vector<Error>> solve(const OwnedRows& K, const std::vector<double>& value_of_dof, const std::vector<double>& coords,
                                           std::vector<double>& u, double fraction, SolveCounters& c, LastSolve& last) override {
@@ -184,6 +198,7 @@ class PetscSolver final : public SystemSolver {
             {"pc_setup_s", setup_s_},
             {"ksp_solve_s", solve_s_},
             {"cold_iterations", cold_iterations_},
+            {"rank_splits", splits_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -206,7 +221,8 @@ class PetscSolver final : public SystemSolver {
   Vec x_ = nullptr, b_ = nullptr, r_ = nullptr, warm_ = nullptr, all_ = nullptr;
   VecScatter to_all_ = nullptr;
   std::string ksp_type_, pc_type_;
-  int cold_iterations_ = -1, setups_ = 0, rebuilds_ = 0;
+  int cold_iterations_ = -1, setups_ = 0, rebuilds_ = 0, splits_ = 0;
+  std::vector<std::size_t> bounds_;  // split_nodes: rank r owns nodes [bounds_[r], bounds_[r+1])
   double worst_residual_ = 0.0, setup_s_ = 0.0, solve_s_ = 0.0, fraction_ = 0.0;
   bool configuring_failed_ = false, first_setup_pending_ = true;
 

@@ -411,7 +411,11 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
                        {"nnz_last", s1.nnz()}};
   if (petsc) {
     r.extra["numerics"] = s1.system_numerics();
-    if (P.scheme2) r.extra["numerics"]["scheme2"] = s2.system_numerics();  // the post-processing typing's own KSP
+    r.extra["numerics"]["row_share"] = s1.row_share();  // the largest rank's non-zeros over the mean, last solve
+    if (P.scheme2) {
+      r.extra["numerics"]["scheme2"] = s2.system_numerics();  // the post-processing typing's own KSP
+      r.extra["numerics"]["scheme2"]["row_share"] = s2.row_share();
+    }
   }
   if (!iterative)
     r.extra["numerics"] = solve_numerics(cnt.min_rcond, cnt.worst_residual, cnt.refinements, cnt.max_refinements, P.solver.lu_residual_tol,

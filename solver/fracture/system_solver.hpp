@@ -31,8 +31,15 @@ struct OwnedRows {
 class SystemSolver {
  public:
   virtual ~SystemSolver() = default;
-  /// The nodes [first, last) this rank owns out of `nodes`.
+  /// The nodes [first, last) this rank owns out of `nodes`: the bounds of split_nodes when they
+  /// were given for this many nodes, else an equal count per rank.
   virtual std::pair<std::size_t, std::size_t> owned_nodes(std::size_t nodes) const = 0;
+  /// From the next solve on, rank r owns nodes [bounds[r], bounds[r+1]) (ranks() + 1 bounds, 0 to
+  /// the node count); the matrix, vectors and preconditioner are then built for the new layout
+  /// (a cold preconditioner setup). Every rank passes the same bounds.
+  virtual void split_nodes(std::vector<std::size_t> bounds) = 0;
+  virtual int rank() const = 0;
+  virtual int ranks() const = 0;
   /// Solves K u = f where value_of_dof[i] is the prescribed value of dof i (NaN: free, no load).
   /// `coords` holds the owned nodes' coordinates (dim per node, for the rigid-body near-null
   /// space). u holds a warm start on entry (may be empty) and the whole solution on exit, on every rank.

@@ -12,14 +12,17 @@
 //
 // Model: lps::Model (2D) or lps3d::Model (3D), with dim, nodes(), S(), kind, alive, bond_row(p),
 // neighbour(p, s), and found by argument-dependent lookup assemble(m) and assemble_row(m, p, blocks).
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <memory>
 #include <optional>
+#include <tuple>
 #include <vector>
 
 #include "linalg/constraints.hpp"
 #include "core/elapsed.hpp"
+#include "fracture/rank_split.hpp"
 #include "fracture/reduced_solver.hpp"
 #include "fracture/system_solver.hpp"
 #include "linalg/woodbury.hpp"
@@ -88,6 +91,19 @@ class UnitOperator {
   std::vector<std::uint8_t> changed_nodes(const Model& model) const;  // nodes whose rows differ from the last solve's
   void finish(const std::vector<double>& x, std::size_t ndofs);
   std::optional<std::vector<Error>> solve_system(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
+  /// Rows balanced by weight: a PD row holds many times the non-zeros of a FEM row, and the PD zone
+  /// sits together in the node numbering, so an equal count of nodes per rank left one rank with 2/3
+  /// of the non-zeros of the full Brokenshire model. When the rank holding the most non-zeros holds
+  /// more than kMaxRowShare times the mean, new bounds at equal shares of the cumulative non-zeros
+  /// (collective; nullopt: keep the split).
+  std::optional<std::vector<std::size_t>> balanced_split(std::size_t n, std::size_t p0, std::size_t p1);
+  static constexpr double kMaxRowShare = 1.2;
+  double row_share_ = 1.0;  // the largest rank's non-zeros over the mean, at the last solve
+
+ public:
+  /// The largest rank's share of the non-zeros over the mean at the last solve (1: balanced; the
+  /// backend's numerics count the splits).
+  double row_share() const { return row_share_; }
 };
 
 /// The rows of nodes [p0, p1) of K as CSR (two passes over assemble_row: count, then fill).
@@ -137,7 +153,7 @@ template <class Model, class Block>
 std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const Model& model, const std::vector<DofConstraint>& bc,
                                                                            double fraction, SolveCounters& c) {
   const std::size_t n = model.nodes(), ndofs = dim * n;
-  const auto [p0, p1] = system_->owned_nodes(n);
+  auto [p0, p1] = system_->owned_nodes(n);
   auto t = Clock::now();
   if (rows_.rows() == dim * (p1 - p0) && rows_.first_dof == dim * p0 && alive_seen_.size() == model.alive.size()) {
     // Only the rows a change reaches are computed again from the laws; the others are copied.
@@ -178,6 +194,16 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   }
   alive_seen_ = model.alive;
   kind_seen_ = model.kind;
+  if (auto bounds = balanced_split(n, p0, p1)) {
+    system_->split_nodes(std::move(*bounds));
+    std::tie(p0, p1) = system_->owned_nodes(n);
+    t = Clock::now();
+    assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
+    c.assemble_s += seconds_since(t);
+    std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
+    load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
+    row_share_ = largest_share(system_->sum(load));
+  }
   t = Clock::now();
   value_of_dof_.assign(ndofs, std::nan(""));
   for (const auto& k : bc) {
@@ -214,6 +240,28 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
   F = apply_operator(K0_, u);
   for (const auto& [dof, row] : patch_)
     for (std::size_t t = 0; t < row.cols.size(); ++t) F[dof] += row.vals[t] * u[static_cast<std::size_t>(row.cols[t])];
+}
+
+template <class Model, class Block>
+std::optional<std::vector<std::size_t>> UnitOperator<Model, Block>::balanced_split(std::size_t n, std::size_t p0, std::size_t p1) {
+  const int ranks = system_->ranks();
+  if (ranks < 2) return std::nullopt;
+  // Collective: every rank takes the same decision from the same sums.
+  std::vector<double> load(static_cast<std::size_t>(ranks), 0.0);
+  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
+  load = system_->sum(load);
+  row_share_ = largest_share(load);
+  if (!(row_share_ > kMaxRowShare)) return std::nullopt;
+  // The non-zeros of each node's rows, on every rank (one entry per node, at its first dof).
+  std::vector<double> mine(rows_.rows(), 0.0);
+  for (std::size_t p = p0; p < p1; ++p) {
+    const std::size_t r0 = dim * (p - p0);
+    mine[r0] = static_cast<double>(rows_.ptr[r0 + dim] - rows_.ptr[r0]);
+  }
+  const std::vector<double> per_dof = system_->all_gather(mine, dim * n);
+  std::vector<double> weight(n);
+  for (std::size_t p = 0; p < n; ++p) weight[p] = per_dof[dim * p];
+  return split_by_weight(weight, static_cast<std::size_t>(ranks));
 }
 
 template <class Model, class Block>

@@ -50,6 +50,18 @@ for n in 1 2; do
   compare "$tmp/bt_direct.out" "$tmp/bt_petsc$n.out" F_A F_B F_C F_D
 done
 
+# Rows balanced by weight: the PD rows (many times a FEM row's non-zeros, numbered together) made
+# an equal count of nodes per rank uneven; on 2 ranks the nodes are split again by non-zeros once
+# the PD zone appears, and the largest rank ends within 1.2 of the mean (one rank: no split).
+python3 - "$tmp/bt_petsc1.out" "$tmp/bt_petsc2.out" <<'PY'
+import json, sys
+one, two = (json.load(open(f))["numerics"] for f in sys.argv[1:])
+assert one["rank_splits"] == 0 and one["row_share"] == 1.0, one
+assert two["rank_splits"] >= 1, two
+assert 1.0 <= two["row_share"] <= 1.2, two
+print(f"  rows by weight on 2 ranks: {two['rank_splits']} split(s), largest rank's non-zeros {two['row_share']:.3f} x the mean")
+PY
+
 # The e_r-controlled switching (its column sums are added over the ranks) on 2 ranks: the same
 # bond states, typings and target_met at every step as the direct run.
 python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); d["switching"]={"scheme":"e_r","e_r_target":5e-3}; json.dump(d,open(sys.argv[2],"w"))' \
