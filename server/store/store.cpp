@@ -191,9 +191,12 @@ class Store::ReadConnections {
   std::optional<std::uint64_t> data_version() {
     std::lock_guard lock(version_mutex_);
     if (!version_) return std::nullopt;
+    std::optional<std::uint64_t> out;
+    if (sqlite3_step(version_) == SQLITE_ROW) out = static_cast<std::uint64_t>(sqlite3_column_int64(version_, 0));
+    // Reset at once: a stepped statement holds its read transaction open, and an open reader keeps
+    // every checkpoint from passing its snapshot (the WAL would only grow).
     sqlite3_reset(version_);
-    if (sqlite3_step(version_) != SQLITE_ROW) return std::nullopt;
-    return static_cast<std::uint64_t>(sqlite3_column_int64(version_, 0));
+    return out;
   }
 
   /// A free connection, waiting for one when all are lent.

@@ -323,6 +323,15 @@ TEST_F(StoreTest, DataVersionMovesExactlyWithCommits) {
   EXPECT_NE(*v2, *v1);
   EXPECT_EQ(store->job(store->jobs(all)[0].id)->status, JobStatus::running);
   EXPECT_EQ(store->data_version(), v2);
+  // Asking holds no read transaction open: a truncating checkpoint is not kept busy by it.
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "db.sqlite").c_str(), &raw), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(raw, "PRAGMA wal_checkpoint(TRUNCATE)", -1, &st, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 0) << "the checkpoint was blocked by a reader";
+  sqlite3_finalize(st);
+  sqlite3_close(raw);
 }
 
 // A database that a newer ccmpd migrated (schema 4) is refused with a reason, and left unchanged.
