@@ -97,6 +97,8 @@ class UnitOperator {
   /// more than kMaxRowShare times the mean, new bounds at equal shares of the cumulative non-zeros
   /// (collective; nullopt: keep the split).
   std::optional<std::vector<std::size_t>> balanced_split(std::size_t n, std::size_t p0, std::size_t p1);
+  /// The largest rank's non-zeros over the mean, from every rank's owned rows (collective).
+  double owned_rows_share() const;
   static constexpr double kMaxRowShare = 1.2;
   double row_share_ = 1.0;  // the largest rank's non-zeros over the mean, at the last solve
 
@@ -200,9 +202,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     t = Clock::now();
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
     c.assemble_s += seconds_since(t);
-    std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
-    load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
-    row_share_ = largest_share(system_->sum(load));
+    row_share_ = owned_rows_share();
   }
   t = Clock::now();
   value_of_dof_.assign(ndofs, std::nan(""));
@@ -243,14 +243,18 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
 }
 
 template <class Model, class Block>
+double UnitOperator<Model, Block>::owned_rows_share() const {
+  std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
+  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
+  return largest_share(system_->sum(load));
+}
+
+template <class Model, class Block>
 std::optional<std::vector<std::size_t>> UnitOperator<Model, Block>::balanced_split(std::size_t n, std::size_t p0, std::size_t p1) {
   const int ranks = system_->ranks();
   if (ranks < 2) return std::nullopt;
   // Collective: every rank takes the same decision from the same sums.
-  std::vector<double> load(static_cast<std::size_t>(ranks), 0.0);
-  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
-  load = system_->sum(load);
-  row_share_ = largest_share(load);
+  row_share_ = owned_rows_share();
   if (!(row_share_ > kMaxRowShare)) return std::nullopt;
   // The non-zeros of each node's rows, on every rank (one entry per node, at its first dof).
   std::vector<double> mine(rows_.rows(), 0.0);
