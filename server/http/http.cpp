@@ -21,6 +21,7 @@
 #include "http/compare_routes.hpp"
 #include "http/field_routes.hpp"
 #include "jobs/attempt.hpp"
+#include "studies/crack_figures.hpp"
 #include "studies/report.hpp"
 #include "server_generated.hpp"
 #include "studies/service.hpp"
@@ -341,10 +342,13 @@ struct HttpService::Impl {
       v["links"]["result_h5"] = "/v1/jobs/" + job_ref(j.id) + "/result.h5";
       v["links"]["fields"] = "/v1/jobs/" + job_ref(j.id) + "/fields";
       if (auto r = store.result(j.id)) {
-        // Results stored before the summary had e_r_schemes get it from their history here.
+        // Results stored before the summary had e_r_schemes or e_r_after_cracking get them from
+        // their history here.
         json summary = r->summary;
         if (!summary.contains("e_r_schemes") && r->result.is_object() && r->result.contains("history"))
           if (json schemes = scheme_e_r(r->result["history"]); !schemes.is_null()) summary["e_r_schemes"] = std::move(schemes);
+        if (!summary.contains("e_r_after_cracking") && r->result.is_object())
+          if (json figures = crack_figures(r->result); figures.is_object()) summary["e_r_after_cracking"] = std::move(figures);
         if (with_result) v["result"] = r->result;
         v["summary"] = std::move(summary);
         v["run"] = {{"wall_s", r->stats.wall_s}, {"cpu_s", r->stats.cpu_s}, {"max_rss_kb", r->stats.max_rss_kb}};

@@ -604,10 +604,10 @@ StoredCrackRun store_crack_run(TestServer& s) {
   EXPECT_TRUE(path.ok());
   ResultRecord record;
   record.result = {{"scene", "three_point_bending"}, {"e_r", {1.0, 0.5}},
-                   {"history", {{{"step", 0}, {"e_r", {{"scheme1", 0.01}, {"scheme2", 0.003}}}},
-                                {{"step", 1}, {"e_r", {{"scheme1", 0.02}, {"scheme2", 0.002}}}},
-                                {{"step", 2}, {"e_r", {{"scheme1", 0.03}, {"scheme2", 0.001}}}}}}};
-  record.summary = {{"e_r", {1.0, 0.5}}};  // as stored before the summary had e_r_schemes
+                   {"history", {{{"step", 0}, {"broken_bonds", 0}, {"e_r", {{"scheme1", 0.01}, {"scheme2", 0.003}}}},
+                                {{"step", 1}, {"broken_bonds", 2}, {"e_r", {{"scheme1", 0.02}, {"scheme2", 0.002}}}},
+                                {{"step", 2}, {"broken_bonds", 5}, {"e_r", {{"scheme1", 0.03}, {"scheme2", 0.001}}}}}}};
+  record.summary = {{"e_r", {1.0, 0.5}}};  // as stored before the summary had e_r_schemes and e_r_after_cracking
   record.h5_path = *path;
   EXPECT_TRUE(store.complete(*claim, record));
   return {job_ref(id), job_ref(queued)};
@@ -690,6 +690,15 @@ TEST(Http, FieldIndexAndOneFieldOfAStoredRun) {
   EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["last"], 0.001);
   EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["max"], 0.003);
   EXPECT_EQ(job["summary"]["e_r_schemes"]["scheme2"]["max_step"], 0);
+  // ... and e_r after cracking: from the first broken bond (step 1) to the end.
+  const json after = job["summary"]["e_r_after_cracking"];
+  EXPECT_EQ(after["from_step"], 1);
+  EXPECT_EQ(after["steps"], 2);
+  EXPECT_DOUBLE_EQ(after["typings"]["scheme1"]["mean"].get<double>(), 0.025);
+  EXPECT_EQ(after["typings"]["scheme1"]["max"], 0.03);
+  EXPECT_EQ(after["typings"]["scheme1"]["max_step"], 2);
+  EXPECT_DOUBLE_EQ(after["typings"]["scheme2"]["mean"].get<double>(), 0.0015);
+  EXPECT_EQ(after["typings"]["scheme2"]["max"], 0.002);
 }
 
 TEST(Http, FieldErrorsNameWhatTheyRefuse) {
