@@ -2,14 +2,19 @@
 
 namespace ccmpd::server {
 
-std::shared_ptr<const KeptAnswer> AnswerCache::find(const std::string& key, std::uint64_t version) {
-  std::lock_guard lock(mutex_);
+std::shared_ptr<const KeptAnswer> AnswerCache::kept_locked(const std::string& key, std::uint64_t version) {
   if (any_version_ && version == version_) {
     if (auto it = answers_.find(key); it != answers_.end()) {
       ++hits_;
       return it->second;
     }
   }
+  return nullptr;
+}
+
+std::shared_ptr<const KeptAnswer> AnswerCache::find(const std::string& key, std::uint64_t version) {
+  std::lock_guard lock(mutex_);
+  if (auto kept = kept_locked(key, version)) return kept;
   ++misses_;
   return nullptr;
 }
@@ -46,12 +51,7 @@ std::shared_ptr<const KeptAnswer> AnswerCache::find_or_build(const std::string& 
   std::shared_ptr<Flight> mine;
   {
     std::unique_lock lock(mutex_);
-    if (any_version_ && version == version_) {
-      if (auto it = answers_.find(key); it != answers_.end()) {
-        ++hits_;
-        return it->second;
-      }
-    }
+    if (auto kept = kept_locked(key, version)) return kept;
     if (auto it = flights_.find(key); it != flights_.end() && it->second->version == version) {
       const std::shared_ptr<Flight> theirs = it->second;
       ++waits_;

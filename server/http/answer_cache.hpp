@@ -54,6 +54,8 @@ class AnswerCache {
 
  private:
   void keep_shared(const std::string& key, std::uint64_t version, std::shared_ptr<const KeptAnswer> answer);
+  /// The kept answer for key at version (counted as a hit), or null; mutex_ held by the caller.
+  std::shared_ptr<const KeptAnswer> kept_locked(const std::string& key, std::uint64_t version);
 
   mutable std::mutex mutex_;
   std::size_t max_bytes_;

@@ -77,10 +77,8 @@ class PetscSolver final : public SystemSolver {
   }
 
   ~PetscSolver() override {
-    if (ksp_) KSPDestroy(&ksp_);
+    release_layout();
     if (A_) MatDestroy(&A_);
-    for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
-    if (to_all_) VecScatterDestroy(&to_all_);
     // The options database is the process's: take this spec's options out again.
     for (const auto& name : user_options_) PetscOptionsClearValue(nullptr, name.c_str());
   }
@@ -94,9 +92,7 @@ class PetscSolver final : public SystemSolver {
   void split_nodes(std::vector<std::size_t> bounds) override {
     bounds_ = std::move(bounds);
     // The next solve builds everything for the new local sizes, the preconditioner cold.
-    if (ksp_) KSPDestroy(&ksp_);
-    for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
-    if (to_all_) VecScatterDestroy(&to_all_);
+    release_layout();
     cold_iterations_ = -1;
     ++splits_;
   }
@@ -225,6 +221,14 @@ class PetscSolver final : public SystemSolver {
   std::vector<std::size_t> bounds_;  // split_nodes: rank r owns nodes [bounds_[r], bounds_[r+1])
   double worst_residual_ = 0.0, setup_s_ = 0.0, solve_s_ = 0.0, fraction_ = 0.0;
   bool configuring_failed_ = false, first_setup_pending_ = true;
+
+  /// Frees what is sized by the row layout: the KSP (and its preconditioner), the vectors and the
+  /// gather scatter (the matrix is built anew at every solve).
+  void release_layout() {
+    if (ksp_) KSPDestroy(&ksp_);
+    for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
+    if (to_all_) VecScatterDestroy(&to_all_);
+  }
 
   std::string ksp_description() const { return ksp_type_.empty() ? std::string("KSP") : ksp_type_ + " + " + pc_type_; }
 
