@@ -15,6 +15,7 @@
 #include <cmath>
 #include <optional>
 #include <regex>
+#include <thread>
 #include <sstream>
 
 #include "http/answer_cache.hpp"
@@ -242,6 +243,16 @@ struct HttpService::Impl {
   std::string last_failure;
   int port = -1;
   AnswerCache answers;
+  std::unique_ptr<httplib::ThreadPool> pool;  // the connection threads, shared by every accepting loop
+
+  /// What each accepting loop gets as its task queue: the shared pool, which outlives the loops
+  /// (listen() shuts it down once all of them have ended).
+  struct SharedQueue : httplib::TaskQueue {
+    httplib::ThreadPool& pool;
+    explicit SharedQueue(httplib::ThreadPool& p) : pool(p) {}
+    void enqueue(std::function<void()> fn) override { pool.enqueue(std::move(fn)); }
+    void shutdown() override {}
+  };
 
   Impl(Store& s, HttpConfig c, std::function<void()> notify, int n)
       : store(s), config(std::move(c)), on_submit(std::move(notify)), workers(n) {}
@@ -647,8 +658,7 @@ struct HttpService::Impl {
     server.set_payload_max_length(config.max_body);
     // A pool sized for pollers: every open connection (keep-alive included) holds a thread while it
     // is read, so slow or idle clients must not be able to take them all from /v1/health.
-    const auto threads = static_cast<std::size_t>(std::max(1, config.threads));
-    server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+    server.new_task_queue = [this] { return new SharedQueue(*pool); };
     const auto seconds = [](double s, auto&& set) {
       const double t = std::max(0.001, s);
       set(static_cast<time_t>(t), static_cast<time_t>((t - std::floor(t)) * 1e6));
@@ -738,7 +748,24 @@ int HttpService::bind() {
   return impl_->port;
 }
 
-bool HttpService::listen() { return impl_->server.listen_after_bind(); }
+bool HttpService::listen() {
+  auto& impl = *impl_;
+  impl.pool = std::make_unique<httplib::ThreadPool>(static_cast<std::size_t>(std::max(1, impl.config.threads)));
+  // More than one thread accepts: a new connection waits for an accepting thread, and a single one
+  // that is not scheduled (on the 2-vCPU VM of docs/benchmarks.md a vCPU stalls for up to ~100 ms
+  // while job children compute) held every connection queued behind it. The kernel hands each
+  // connection to the next acceptor waiting in accept().
+  const int loops = std::max(1, impl.config.accept_threads);
+  std::vector<char> ended_ok(static_cast<std::size_t>(loops), 0);
+  std::vector<std::thread> others;
+  for (int i = 1; i < loops; ++i)
+    others.emplace_back([&impl, &ended_ok, i] { ended_ok[static_cast<std::size_t>(i)] = impl.server.listen_after_bind(); });
+  ended_ok[0] = impl.server.listen_after_bind();
+  for (auto& t : others) t.join();
+  impl.pool->shutdown();
+  impl.pool.reset();
+  return std::all_of(ended_ok.begin(), ended_ok.end(), [](char ok) { return ok != 0; });
+}
 
 void HttpService::stop() {
   if (impl_ && impl_->server.is_running()) impl_->server.stop();

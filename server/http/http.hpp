@@ -34,6 +34,7 @@ struct HttpConfig {
   int keep_alive_timeout_s = 5;       // an idle keep-alive connection is closed after this (>= 1)
   int keep_alive_max = 100;           // requests per connection; the last answer says Connection: close
   int listen_backlog = 1024;          // connections waiting to be accepted (capped by net.core.somaxconn)
+  int accept_threads = 2;             // threads accepting on the one listening socket, sharing the pool
   int max_attempts = 3;               // attempts of a job (lease expiries, killed children, ENOSPC/EIO)
   double health_probe_s = 2.0;        // /v1/health writes to the store (and DIR) at most this often
 };

@@ -1,5 +1,7 @@
 #include "fracture/params.hpp"
 
+#include <sstream>
+
 #include "spec/sections.hpp"
 
 namespace ccmpd::fracture {
@@ -32,6 +34,18 @@ SolverType solver_type(const json& solver) {
 
 }  // namespace
 
+bool petsc_options_factorize(const std::string& options) {
+  // The last value of an option counts (as in PETSc's database).
+  std::istringstream in(options);
+  std::string tok, ksp, pc, key;
+  while (in >> tok) {
+    if (key == "-ksp_type") ksp = tok;
+    if (key == "-pc_type") pc = tok;
+    key = tok;
+  }
+  return ksp == "preonly" && pc == "lu";
+}
+
 void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Params& p) {
   const json& load = object_or_empty(d, "loading");
   p.final_displacement = load.value("final_displacement", defaults.final_displacement);
@@ -56,6 +70,8 @@ void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Param
   // PETSc re-solves a changed K with its reused preconditioner: there is no LU to update.
   if (s.type == SolverType::petsc && !fr.contains("update")) s.update = UpdateMode::refactorize;
   s.petsc_options = so.value("petsc_options", std::string());
+  // A PETSc factorization (preonly + LU, e.g. MUMPS) keeps its factors and takes Woodbury row updates.
+  if (s.type == SolverType::petsc && !fr.contains("update") && petsc_options_factorize(s.petsc_options)) s.update = UpdateMode::woodbury;
   s.dirichlet_scale = so.value("dirichlet_scale", std::string("diagonal")) == "one" ? DirichletScale::one : DirichletScale::diagonal;
   s.rebuild_factor = so.value("rebuild_factor", 3.0);
   s.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
@@ -79,13 +95,18 @@ std::vector<Error> check_params(const json& d, const Params& p, const char* scen
   const bool has_G0 = d.contains("material") && d["material"].contains("G0");
   if (!has_G0 && !fr.contains("s0"))
     errors.push_back({"/material/G0", std::string(scene) + " needs the fracture energy G0 (or fracture.s0)"});
-  // Row updates and GMRES work on an LU factorization, which the iterative backend does not have.
-  if (p.solver.type != SolverType::direct && fr.contains("update") && fr["update"] != "refactorize")
-    errors.push_back({"/fracture/update", "\"" + fr["update"].get<std::string>() +
-                                              "\" updates an LU factorization: it needs solver.type \"direct\" (the " +
-                                              (p.solver.type == SolverType::petsc ? "PETSc backend reuses its preconditioner"
-                                                                                  : "iterative solver warm-starts every solve") +
-                                              " instead; use \"refactorize\" or leave fracture.update out)"});
+  // Row updates and GMRES work on an LU factorization, which the iterative backend does not have;
+  // PETSc has one for Woodbury updates when its options make the KSP a factorization.
+  const bool petsc_lu = p.solver.type == SolverType::petsc && petsc_options_factorize(p.solver.petsc_options);
+  if (p.solver.type != SolverType::direct && fr.contains("update") && fr["update"] != "refactorize" &&
+      !(petsc_lu && fr["update"] == "woodbury")) {
+    const std::string instead = p.solver.type == SolverType::petsc
+                                    ? "; with solver.type \"petsc\", \"woodbury\" needs solver.petsc_options that make PETSc a "
+                                      "factorization (-ksp_type preonly -pc_type lu), else the backend reuses its preconditioner"
+                                    : " (the iterative solver warm-starts every solve instead)";
+    errors.push_back({"/fracture/update", "\"" + fr["update"].get<std::string>() + "\" updates an LU factorization: it needs solver.type \"direct\"" +
+                                              instead + "; use \"refactorize\" or leave fracture.update out"});
+  }
   const json& so = object_or_empty(d, "solver");
   if (p.solver.type != SolverType::petsc)
     for (const char* key : {"petsc_options", "dirichlet_scale", "rebuild_factor"})

@@ -24,6 +24,10 @@ enum class SolverType { direct, iterative, petsc };
 enum class DirichletScale { diagonal, one };
 enum class Preconditioner { jacobi, ilut };
 
+/// Whether a PETSc options string makes the KSP a factorization (-ksp_type preonly -pc_type lu, the
+/// last value of each counting): its factors then take Woodbury row updates after a change of K.
+bool petsc_options_factorize(const std::string& options);
+
 struct SolverParams {
   SolverType type = SolverType::direct;
   Preconditioner preconditioner = Preconditioner::jacobi;
@@ -32,7 +36,7 @@ struct SolverParams {
   std::string petsc_options;         // petsc: a PETSc options string (solver.petsc_options)
   DirichletScale dirichlet_scale = DirichletScale::diagonal;  // petsc
   double rebuild_factor = 3.0;       // petsc: rebuild the reused preconditioner past this * the cold iterations
-  UpdateMode update = UpdateMode::woodbury;
+  UpdateMode update = UpdateMode::woodbury;  // petsc: woodbury when the options factorize, else refactorize
   int update_rank = 600;             // woodbury: most rows changed since the last factorization
   int update_new_rows = 0;           // woodbury: most rows one change may add (0: update_rank / 2)
   int update_iterations = 8;         // gmres: at most this many iterations, else refactorize

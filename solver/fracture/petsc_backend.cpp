@@ -4,7 +4,11 @@
 // smoothed aggregation and the rigid-body near-null space of the node coordinates; solver.
 // petsc_options overrides any of it. After a change of K the preconditioner of the last cold solve
 // is reused (warm start from the last u) and rebuilt only when a solve needs more than
-// rebuild_factor times the cold iterations, fails, or misses the tolerance.
+// rebuild_factor times the cold iterations, fails, or misses the tolerance. When the options make the
+// KSP a factorization (-ksp_type preonly -pc_type lu, e.g. MUMPS) and fracture.update is "woodbury"
+// (its default there), the factors are kept and a changed K is solved by the Woodbury row update of
+// linalg/woodbury.hpp on top of them, refactorized only when the changed rows pass
+// fracture.update_rank (or what fits in kWoodburyBytes) or the update misses the tolerance.
 #include <petscksp.h>
 
 #include <algorithm>
@@ -15,6 +19,7 @@
 
 #include "core/elapsed.hpp"
 #include "fracture/system_solver.hpp"
+#include "linalg/woodbury.hpp"
 
 namespace ccmpd::fracture {
 
@@ -63,6 +68,124 @@ std::vector<std::string> option_names(const std::string& options) {
   return out;
 }
 
+/// The base of a Woodbury update on a PETSc factorization: A0^-1 by the kept factors (PCApply of
+/// the preonly KSP's LU) and A0 x by MatMult, on vectors every rank holds whole (each call is
+/// collective: every rank makes the same calls in the same order, as the update is replicated).
+class PetscFactoredBase final : public FactoredBase {
+ public:
+  PetscFactoredBase(PC pc, Mat A0, std::size_t first, std::size_t local, std::size_t total) : pc_(pc), A0_(A0), first_(first), local_(local), total_(total) {
+    PetscObjectReference(reinterpret_cast<PetscObject>(A0_));  // kept while the solver's A_ is rebuilt
+    ok_ = MatCreateVecs(A0_, &in_, &out_) == 0 && VecScatterCreateToAll(out_, &to_all_, &all_) == 0;
+    const char* type = nullptr;
+    if (PCFactorGetMatSolverType(pc_, &type) == 0 && type) name_ = std::string("PETSc LU (") + type + ")";
+  }
+  ~PetscFactoredBase() override {
+    if (to_all_) VecScatterDestroy(&to_all_);
+    for (Vec* v : {&in_, &out_, &all_}) if (*v) VecDestroy(v);
+    MatDestroy(&A0_);
+  }
+  PetscFactoredBase(const PetscFactoredBase&) = delete;
+  PetscFactoredBase& operator=(const PetscFactoredBase&) = delete;
+
+  bool usable() const { return ok_; }
+  std::size_t size() const override { return total_; }
+  std::string name() const override { return name_; }
+
+  bool apply_inverse(const double* v, double* z) override {
+    return load(v, 1, 0) && PCApply(pc_, in_, out_) == 0 && unload(z, 1, 0);
+  }
+  bool apply_inverse_block(double* X, std::size_t ld, std::size_t m) override {
+    if (block_solve(X, ld, m)) return true;
+    // One column at a time when the factorization takes no block of right-hand sides.
+    for (std::size_t k = 0; k < m; ++k)
+      if (!(load(X, ld, k) && PCApply(pc_, in_, out_) == 0 && unload(X, ld, k))) return false;
+    return true;
+  }
+  void multiply(const double* x, double* y) const override {
+    // A failed product leaves NaN: the update's residual check then refuses the solve.
+    auto* self = const_cast<PetscFactoredBase*>(this);  // PETSc's vectors are work space, not state
+    if (!(self->load(x, 1, 0) && MatMult(A0_, in_, out_) == 0 && self->unload(y, 1, 0))) std::fill_n(y, total_, std::nan(""));
+  }
+
+ private:
+  PC pc_;
+  Mat A0_;
+  std::size_t first_, local_, total_;
+  Vec in_ = nullptr, out_ = nullptr, all_ = nullptr;
+  VecScatter to_all_ = nullptr;
+  bool ok_ = false;
+  std::string name_ = "PETSc LU";
+
+  /// The m columns at once (MatMatSolve on the factors: one pass over them for the whole block),
+  /// then gathered whole on every rank; false when the factorization or a call refuses.
+  bool block_solve(double* X, std::size_t ld, std::size_t m) {
+    Mat F = nullptr, B = nullptr, Y = nullptr;
+    if (PCFactorGetMatrix(pc_, &F) != 0) return false;
+    const auto lm = static_cast<PetscInt>(local_), M = static_cast<PetscInt>(total_), cols = static_cast<PetscInt>(m);
+    bool ok = MatCreateDense(PETSC_COMM_WORLD, lm, PETSC_DECIDE, M, cols, nullptr, &B) == 0 &&
+              MatCreateDense(PETSC_COMM_WORLD, lm, PETSC_DECIDE, M, cols, nullptr, &Y) == 0;
+    PetscScalar* b = nullptr;
+    PetscInt lda = 0;
+    if (ok) ok = MatDenseGetLDA(B, &lda) == 0 && MatDenseGetArray(B, &b) == 0;
+    if (ok) {
+      for (std::size_t k = 0; k < m; ++k)
+        for (std::size_t i = 0; i < local_; ++i) b[i + k * static_cast<std::size_t>(lda)] = X[(first_ + i) * ld + k];
+      ok = MatDenseRestoreArray(B, &b) == 0;
+    }
+    PetscPushErrorHandler(PetscReturnErrorHandler, nullptr);  // a refusal here is not an error of the run
+    if (ok) ok = MatMatSolve(F, B, Y) == 0;
+    PetscPopErrorHandler();
+    if (ok) {
+      // Every rank's rows of Y (column-major, its own lda) to every rank, into X (row-major).
+      const PetscScalar* y = nullptr;
+      PetscInt ylda = 0;
+      ok = MatDenseGetLDA(Y, &ylda) == 0 && MatDenseGetArrayRead(Y, &y) == 0;
+      if (ok) {
+        std::vector<double> mine(local_ * m);
+        for (std::size_t k = 0; k < m; ++k)
+          for (std::size_t i = 0; i < local_; ++i) mine[i * m + k] = y[i + k * static_cast<std::size_t>(ylda)];
+        ok = MatDenseRestoreArrayRead(Y, &y) == 0;
+        int size = 1;
+        MPI_Comm_size(PETSC_COMM_WORLD, &size);
+        std::vector<int> counts(static_cast<std::size_t>(size)), offsets(static_cast<std::size_t>(size) + 1, 0);
+        const int count = static_cast<int>(mine.size());
+        MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, PETSC_COMM_WORLD);
+        for (int r = 0; r < size; ++r) offsets[static_cast<std::size_t>(r) + 1] = offsets[static_cast<std::size_t>(r)] + counts[static_cast<std::size_t>(r)];
+        std::vector<double> all(static_cast<std::size_t>(offsets.back()));
+        MPI_Allgatherv(mine.data(), count, MPI_DOUBLE, all.data(), counts.data(), offsets.data(), MPI_DOUBLE, PETSC_COMM_WORLD);
+        // The ranks' rows are consecutive in rank order: row j of the whole is all[j * m ...].
+        for (std::size_t j = 0; j < total_; ++j)
+          for (std::size_t k = 0; k < m; ++k) X[j * ld + k] = all[j * m + k];
+      }
+    }
+    if (B) MatDestroy(&B);
+    if (Y) MatDestroy(&Y);
+    return ok;
+  }
+
+  /// in_ = the owned rows of column k of X (total_ rows, leading dimension ld).
+  bool load(const double* X, std::size_t ld, std::size_t k) {
+    PetscScalar* a = nullptr;
+    if (VecGetArray(in_, &a) != 0) return false;
+    for (std::size_t i = 0; i < local_; ++i) a[i] = X[(first_ + i) * ld + k];
+    return VecRestoreArray(in_, &a) == 0;
+  }
+  /// Column k of X = out_, gathered whole.
+  bool unload(double* X, std::size_t ld, std::size_t k) {
+    if (VecScatterBegin(to_all_, out_, all_, INSERT_VALUES, SCATTER_FORWARD) != 0 ||
+        VecScatterEnd(to_all_, out_, all_, INSERT_VALUES, SCATTER_FORWARD) != 0)
+      return false;
+    const PetscScalar* a = nullptr;
+    if (VecGetArrayRead(all_, &a) != 0) return false;
+    for (std::size_t i = 0; i < total_; ++i) X[i * ld + k] = a[i];
+    return VecRestoreArrayRead(all_, &a) == 0;
+  }
+};
+
+/// W of a Woodbury update is held whole on every rank (total dofs x rank doubles): its rank is
+/// capped so that W stays within this many bytes.
+constexpr double kWoodburyBytes = 1024.0 * 1024.0 * 1024.0;
+
 // PETSc and MPI are per process by their nature: whether this process started them is the one
 // piece of state that has to live beside them.
 bool started_here = false;
@@ -89,7 +212,7 @@ class PetscSolver final : public SystemSolver {
     return {nodes * r / s, nodes * (r + 1) / s};
   }
 
-  void split_nodes(std::vector<std::size_t> bounds) override {
+  void split_nodes(std::vector<std::size_t> bounds) override {  // (and drops a Woodbury update: its base has the old layout)
     bounds_ = std::move(bounds);
     // The next solve builds everything for the new local sizes, the preconditioner cold.
     release_layout();
@@ -112,8 +235,20 @@ class PetscSolver final : public SystemSolver {
       build_system(K, value_of_dof, coords, u);
       if (configuring) configure();
       ++c.solves;
+      if (upd_) {
+        if (auto x = woodbury_solve(value_of_dof.size(), c, last)) {
+          u = std::move(*x);
+          for (std::size_t i = 0; i < u.size(); ++i)
+            if (!std::isnan(value_of_dof[i])) u[i] = value_of_dof[i];
+          return std::nullopt;
+        }
+        // The changed rows passed what the update takes, or it missed the tolerance: factorize this K.
+        ++woodbury_refused_;
+      }
       check_(KSPSetOperators(ksp_, A_, A_), "KSPSetOperators");
-      bool reused = !configuring;
+      // Factors of an older K do not solve this one (preonly): factorize again at once.
+      if (!configuring && factorization_) ++rebuilds_;
+      bool reused = !configuring && !factorization_;
       check_(KSPSetReusePreconditioner(ksp_, reused ? PETSC_TRUE : PETSC_FALSE), "KSPSetReusePreconditioner");
       auto attempt = run_ksp(c, configuring);
       configuring = false;
@@ -132,12 +267,25 @@ class PetscSolver final : public SystemSolver {
       last.iterations = attempt.iterations;
       worst_residual_ = std::max(worst_residual_, attempt.residual);
       c.worst_residual = std::max(c.worst_residual, attempt.residual);
+      if (attempt.reason == KSP_DIVERGED_PC_FAILED) {
+        // The preconditioner itself failed (a factorization out of memory, a zero pivot): no
+        // iteration limit helps, so say what failed.
+        PC pc = nullptr;
+        PCFailedReason why = PC_NOERROR;
+        check_(KSPGetPC(ksp_, &pc), "KSPGetPC");
+        check_(PCGetFailedReason(pc, &why), "PCGetFailedReason");
+        return std::vector<Error>{{"/solver", "PETSc " + ksp_description() + ": the preconditioner failed (" + PCFailedReasons[why] +
+                                                  (why == PC_FACTOR_OUTMEMORY ? ": the factorization does not fit in memory" : "") +
+                                                  "); choose another solver.petsc_options",
+                                   ErrorKind::numerical}};
+      }
       if (attempt.reason < 0 || !(attempt.residual <= P_.tolerance))
         return std::vector<Error>{{"/solver", "PETSc " + ksp_description() + " did not reach the tolerance " + format_number(P_.tolerance) +
                                                   ": " + KSPConvergedReasons[attempt.reason] + " after " + std::to_string(attempt.iterations) +
                                                   " iterations, true relative residual " + format_number(attempt.residual) +
                                                   " (raise solver.max_iterations or choose another solver.petsc_options)",
                                    ErrorKind::numerical}};
+      if (factorization_ && P_.update == UpdateMode::woodbury) start_woodbury(value_of_dof.size());
       u = gather(x_, value_of_dof.size());
       // The prescribed values exactly (the Dirichlet rows are solved to the tolerance only).
       for (std::size_t i = 0; i < u.size(); ++i)
@@ -180,7 +328,9 @@ class PetscSolver final : public SystemSolver {
     return "PETSc " + std::to_string(PETSC_VERSION_MAJOR) + "." + std::to_string(PETSC_VERSION_MINOR) + "." +
            std::to_string(PETSC_VERSION_SUBMINOR) + " " + ksp_description() + " on " + std::to_string(size_) +
            " MPI rank" + (size_ == 1 ? "" : "s") + (P_.petsc_options.empty() ? "" : " (solver.petsc_options \"" + P_.petsc_options + "\")") +
-           "; changes of K: the last preconditioner reused, rebuilt past " + format_number(P_.rebuild_factor) + "x the cold iterations";
+           (factorization_ && P_.update == UpdateMode::woodbury
+                ? "; changes of K: Woodbury row updates of the kept factors (at most " + std::to_string(woodbury_rank_cap_) + " rows)"
+                : "; changes of K: the last preconditioner reused, rebuilt past " + format_number(P_.rebuild_factor) + "x the cold iterations");
   }
 
   nlohmann::json numerics() const override {
@@ -195,6 +345,10 @@ class PetscSolver final : public SystemSolver {
             {"ksp_solve_s", solve_s_},
             {"cold_iterations", cold_iterations_},
             {"rank_splits", splits_},
+            {"update", factorization_ && P_.update == UpdateMode::woodbury ? "woodbury" : "reuse"},
+            {"woodbury_solves", woodbury_solves_},
+            {"woodbury_refused", woodbury_refused_},
+            {"woodbury_rank_cap", woodbury_rank_cap_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -221,10 +375,23 @@ class PetscSolver final : public SystemSolver {
   std::vector<std::size_t> bounds_;  // split_nodes: rank r owns nodes [bounds_[r], bounds_[r+1])
   double worst_residual_ = 0.0, setup_s_ = 0.0, solve_s_ = 0.0, fraction_ = 0.0;
   bool configuring_failed_ = false, first_setup_pending_ = true;
+  bool factorization_ = false;  // the KSP is preonly + LU: its factors solve only the K they were made of
+  /// The rows of the system (Dirichlet rows included) as built for PETSc, this rank's part.
+  struct SystemRows {
+    std::vector<PetscInt> ptr{0}, cols;
+    std::vector<PetscScalar> vals;
+  };
+  SystemRows rows_, base_rows_;  // the current system; the one the kept factors are of
+  std::size_t first_dof_ = 0;
+  std::unique_ptr<PetscFactoredBase> base_;
+  std::unique_ptr<WoodburyRowUpdate> upd_;
+  int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
 
   /// Frees what is sized by the row layout: the KSP (and its preconditioner), the vectors and the
   /// gather scatter (the matrix is built anew at every solve).
   void release_layout() {
+    upd_.reset();
+    base_.reset();  // before the KSP: it applies the KSP's preconditioner
     if (ksp_) KSPDestroy(&ksp_);
     for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
     if (to_all_) VecScatterDestroy(&to_all_);
@@ -236,8 +403,14 @@ class PetscSolver final : public SystemSolver {
   void build_system(const OwnedRows& K, const std::vector<double>& value_of_dof, const std::vector<double>& coords,
                     const std::vector<double>& u) {
     const std::size_t n = K.rows(), N = value_of_dof.size();
-    std::vector<PetscInt> ptr(n + 1, 0), cols;
-    std::vector<PetscScalar> vals, rhs(n, 0.0);
+    first_dof_ = K.first_dof;
+    std::vector<PetscInt>& ptr = rows_.ptr;
+    std::vector<PetscInt>& cols = rows_.cols;
+    std::vector<PetscScalar>& vals = rows_.vals;
+    ptr.assign(n + 1, 0);
+    cols.clear();
+    vals.clear();
+    std::vector<PetscScalar> rhs(n, 0.0);
     cols.reserve(K.cols.size());
     vals.reserve(K.vals.size());
     for (std::size_t i = 0; i < n; ++i) {
@@ -366,6 +539,7 @@ class PetscSolver final : public SystemSolver {
       check_(PCGetType(pc, &pt), "PCGetType");
       ksp_type_ = kt ? kt : "";
       pc_type_ = pt ? pt : "";
+      factorization_ = ksp_type_ == KSPPREONLY && pc_type_ == PCLU;
     }
     first_setup_pending_ = false;
     if (first) check_unused_options();
@@ -402,6 +576,125 @@ class PetscSolver final : public SystemSolver {
       first_setup_pending_ = true;  // reported as the options' fault
       throw PetscFailure("PETSc does not use " + unused + " with this solver (" + ksp_description() + ")");
     }
+  }
+
+  /// After a factorization of this K: it becomes the base of the row updates that follow.
+  void start_woodbury(std::size_t total) {
+    upd_.reset();
+    base_.reset();
+    woodbury_rank_cap_ = static_cast<int>(std::min<double>(P_.update_rank, std::floor(kWoodburyBytes / (8.0 * static_cast<double>(total)))));
+    if (woodbury_rank_cap_ < 1) return;  // W would not fit: every change refactorizes
+    PC pc = nullptr;
+    check_(KSPGetPC(ksp_, &pc), "KSPGetPC");
+    base_ = std::make_unique<PetscFactoredBase>(pc, A_, first_dof_, rows_.ptr.size() - 1, total);
+    if (!base_->usable()) {
+      base_.reset();
+      return;
+    }
+    base_rows_ = rows_;
+    upd_ = std::make_unique<WoodburyRowUpdate>(*base_, static_cast<std::size_t>(woodbury_rank_cap_));
+  }
+
+  /// Row i of the current system minus the base's (exact differences; an unchanged row gives none).
+  void row_delta(std::size_t i, SparseRow& d) const {
+    d.cols.clear();
+    d.vals.clear();
+    auto a = static_cast<std::size_t>(base_rows_.ptr[i]);
+    const auto ae = static_cast<std::size_t>(base_rows_.ptr[i + 1]);
+    auto b = static_cast<std::size_t>(rows_.ptr[i]);
+    const auto be = static_cast<std::size_t>(rows_.ptr[i + 1]);
+    while (a < ae || b < be) {
+      PetscInt col;
+      double v;
+      if (b >= be || (a < ae && base_rows_.cols[a] < rows_.cols[b])) {
+        col = base_rows_.cols[a];
+        v = -base_rows_.vals[a++];
+      } else if (a >= ae || rows_.cols[b] < base_rows_.cols[a]) {
+        col = rows_.cols[b];
+        v = rows_.vals[b++];
+      } else {
+        col = rows_.cols[b];
+        v = rows_.vals[b++] - base_rows_.vals[a++];
+      }
+      if (v != 0.0) {
+        d.cols.push_back(static_cast<int>(col));
+        d.vals.push_back(v);
+      }
+    }
+  }
+
+  template <class T>
+  std::vector<T> all_gather_v(const std::vector<T>& mine, MPI_Datatype type) {
+    int count = static_cast<int>(mine.size());
+    std::vector<int> counts(static_cast<std::size_t>(size_)), offsets(static_cast<std::size_t>(size_) + 1, 0);
+    MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, PETSC_COMM_WORLD);
+    for (int r = 0; r < size_; ++r) offsets[static_cast<std::size_t>(r) + 1] = offsets[static_cast<std::size_t>(r)] + counts[static_cast<std::size_t>(r)];
+    std::vector<T> all(static_cast<std::size_t>(offsets.back()));
+    MPI_Allgatherv(mine.data(), count, type, all.data(), counts.data(), offsets.data(), type, PETSC_COMM_WORLD);
+    return all;
+  }
+
+  /// The Woodbury row update of the kept factors for the current system (replicated on every rank:
+  /// each rank contributes its changed rows, all ranks hold all of them); nullopt when the changed
+  /// rows pass what the update takes or the solve misses the tolerance (the caller factorizes).
+  std::optional<std::vector<double>> woodbury_solve(std::size_t total, SolveCounters& c, LastSolve& last) {
+    const auto t = Clock::now();
+    // This rank's changed rows: (row, count) pairs, their columns and values.
+    std::vector<PetscInt> head, cols;
+    std::vector<double> vals;
+    SparseRow d;
+    for (std::size_t i = 0; i + 1 < rows_.ptr.size(); ++i) {
+      const auto g = static_cast<int>(first_dof_ + i);
+      row_delta(i, d);
+      if (d.cols.empty() && !upd_->has_row(g)) continue;
+      head.push_back(g);
+      head.push_back(static_cast<PetscInt>(d.cols.size()));
+      cols.insert(cols.end(), d.cols.begin(), d.cols.end());
+      vals.insert(vals.end(), d.vals.begin(), d.vals.end());
+    }
+    const auto all_head = all_gather_v(head, MPIU_INT);
+    const auto all_cols = all_gather_v(cols, MPIU_INT);
+    const auto all_vals = all_gather_v(vals, MPI_DOUBLE);
+    const std::size_t budget = P_.update_new_rows > 0 ? static_cast<std::size_t>(P_.update_new_rows) : upd_->max_rank() / 2 + 1;
+    std::size_t added = 0, at = 0;
+    for (std::size_t h = 0; h + 1 < all_head.size(); h += 2) {
+      const int g = static_cast<int>(all_head[h]);
+      const auto m = static_cast<std::size_t>(all_head[h + 1]);
+      SparseRow delta;
+      delta.cols.assign(all_cols.begin() + static_cast<long>(at), all_cols.begin() + static_cast<long>(at + m));
+      delta.vals.assign(all_vals.begin() + static_cast<long>(at), all_vals.begin() + static_cast<long>(at + m));
+      at += m;
+      if (!delta.cols.empty() && !upd_->has_row(g) && ++added > budget) return std::nullopt;
+      if (!upd_->set_row(g, std::move(delta))) return std::nullopt;
+    }
+    const std::vector<double> b = gather(b_, total);
+    const long long columns_before = upd_->stats().columns;
+    auto x = upd_->solve(b, P_.tolerance);
+    c.woodbury_columns += upd_->stats().columns - columns_before;
+    if (!x) return std::nullopt;
+    // The true residual of the distributed system, as for every other solve.
+    PetscScalar* a = nullptr;
+    check_(VecGetArray(x_, &a), "VecGetArray");
+    for (std::size_t i = 0; i + 1 < rows_.ptr.size(); ++i) a[i] = (*x)[first_dof_ + i];
+    check_(VecRestoreArray(x_, &a), "VecRestoreArray");
+    check_(MatMult(A_, x_, r_), "MatMult");
+    check_(VecAYPX(r_, -1.0, b_), "VecAYPX");
+    PetscReal rn = 0, bn = 0;
+    check_(VecNorm(r_, NORM_2, &rn), "VecNorm");
+    check_(VecNorm(b_, NORM_2, &bn), "VecNorm");
+    const double residual = bn > 0 ? static_cast<double>(rn / bn) : static_cast<double>(rn);
+    if (!(residual <= P_.tolerance)) return std::nullopt;
+    const double s = seconds_since(t);
+    ++woodbury_solves_;
+    ++c.woodbury_solves;
+    c.woodbury_s += s;
+    c.woodbury_max_rank = std::max(c.woodbury_max_rank, static_cast<int>(upd_->rank()));
+    c.min_capacitance_rcond = std::min(c.min_capacitance_rcond, upd_->stats().capacitance_rcond);
+    c.worst_residual = std::max(c.worst_residual, residual);
+    worst_residual_ = std::max(worst_residual_, residual);
+    last.residual = residual;
+    last.iterations = 0;
+    return std::move(*x);
   }
 
   std::vector<double> gather(Vec v, std::size_t total) {

@@ -20,9 +20,19 @@ double norm2(const std::vector<double>& v) {
 }
 }  // namespace
 
+void SparseLUBase::multiply(const double* x, double* y) const {
+  Eigen::Map<const Eigen::VectorXd> X(x, A0_.cols());
+  Eigen::Map<Eigen::VectorXd>(y, A0_.rows()) = A0_ * X;
+}
+
 WoodburyRowUpdate::WoodburyRowUpdate(SparseLU& lu, const CsrMatrix& A0, std::size_t max_rank)
-    : lu_(lu), A0_(A0), n_(static_cast<std::size_t>(A0.rows())), max_rank_(max_rank),
-      W_(new double[static_cast<std::size_t>(A0.rows()) * (max_rank == 0 ? 1 : max_rank)]),  // uninitialized on purpose
+    : own_(std::make_unique<SparseLUBase>(lu, A0)), base_(*own_), n_(base_.size()), max_rank_(max_rank),
+      W_(new double[n_ * (max_rank == 0 ? 1 : max_rank)]),  // uninitialized on purpose
+      DW_(static_cast<Eigen::Index>(max_rank), static_cast<Eigen::Index>(max_rank)) {}
+
+WoodburyRowUpdate::WoodburyRowUpdate(FactoredBase& base, std::size_t max_rank)
+    : base_(base), n_(base.size()), max_rank_(max_rank),
+      W_(new double[n_ * (max_rank == 0 ? 1 : max_rank)]),  // uninitialized on purpose
       DW_(static_cast<Eigen::Index>(max_rank), static_cast<Eigen::Index>(max_rank)) {}
 
 bool WoodburyRowUpdate::set_row(int i, SparseRow delta) {
@@ -50,7 +60,8 @@ Outcome<bool> WoodburyRowUpdate::refresh_capacitance() {
     const std::size_t m = std::min(kBlock, r - b);
     for (std::size_t j = 0; j < n_; ++j) std::fill_n(W + j * ld + b, m, 0.0);
     for (std::size_t k = b; k < b + m; ++k) W[static_cast<std::size_t>(rows_[k]) * ld + k] = 1.0;
-    if (auto ok = lu_.apply_inverse_block(W + b, ld, m); !ok) return ok.errors();
+    if (!base_.apply_inverse_block(W + b, ld, m))
+      return Error{"", base_.name() + " solve with the base factorization failed", ErrorKind::numerical};
     stats_.columns += static_cast<long long>(m);
   }
   solved_ = r;
@@ -72,7 +83,7 @@ Outcome<bool> WoodburyRowUpdate::refresh_capacitance() {
 
 Outcome<std::vector<double>> WoodburyRowUpdate::apply(const Eigen::PartialPivLU<Eigen::MatrixXd>& cap, const std::vector<double>& b) const {
   std::vector<double> y(n_);
-  if (!lu_.apply_inverse(b.data(), y.data())) return Error{"", "UMFPACK solve with the base factorization failed", ErrorKind::numerical};
+  if (!base_.apply_inverse(b.data(), y.data())) return Error{"", base_.name() + " solve with the base factorization failed", ErrorKind::numerical};
   const std::size_t r = rows_.size(), ld = max_rank_;
   if (r == 0) return y;
   Eigen::VectorXd z(static_cast<Eigen::Index>(r));
@@ -89,9 +100,8 @@ Outcome<std::vector<double>> WoodburyRowUpdate::apply(const Eigen::PartialPivLU<
 }
 
 std::vector<double> WoodburyRowUpdate::multiply(const std::vector<double>& x) const {
-  Eigen::Map<const Eigen::VectorXd> X(x.data(), static_cast<Eigen::Index>(x.size()));
   std::vector<double> y(n_);
-  Eigen::Map<Eigen::VectorXd>(y.data(), static_cast<Eigen::Index>(n_)) = A0_ * X;
+  base_.multiply(x.data(), y.data());
   for (std::size_t k = 0; k < rows_.size(); ++k) y[static_cast<std::size_t>(rows_[k])] += dot(delta_[k], x.data());
   return y;
 }

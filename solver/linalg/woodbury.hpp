@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <memory>
+#include <string>
 #include <unordered_map>
 #include <vector>
 
@@ -28,7 +29,39 @@ struct WoodburyStats {
   double solve_s = 0.0;        // wall seconds of the last solve (W columns included)
 };
 
-/// A = A0 + E_R D with A0 factorized (SparseLU) and D the differences of the rows R (|R| = rank):
+/// The base A0 of a row update: its inverse from kept factors, and its product. The UMFPACK LU of
+/// the direct driver (SparseLUBase) or a distributed factorization (MUMPS through PETSc, in
+/// fracture/petsc_backend.cpp) on vectors every rank holds whole; there each call is collective.
+class FactoredBase {
+ public:
+  virtual ~FactoredBase() = default;
+  virtual std::size_t size() const = 0;
+  /// z = A0^-1 v with the factors alone (no refinement); false on failure.
+  virtual bool apply_inverse(const double* v, double* z) = 0;
+  /// X = A0^-1 X for m right-hand sides: X has size() rows of leading dimension ld (row-major).
+  virtual bool apply_inverse_block(double* X, std::size_t ld, std::size_t m) = 0;
+  /// y = A0 x.
+  virtual void multiply(const double* x, double* y) const = 0;
+  /// What factorized A0, for messages ("UMFPACK").
+  virtual std::string name() const = 0;
+};
+
+/// The UMFPACK LU of A0 (both kept by reference).
+class SparseLUBase final : public FactoredBase {
+ public:
+  SparseLUBase(SparseLU& lu, const CsrMatrix& A0) : lu_(lu), A0_(A0) {}
+  std::size_t size() const override { return static_cast<std::size_t>(A0_.rows()); }
+  bool apply_inverse(const double* v, double* z) override { return lu_.apply_inverse(v, z); }
+  bool apply_inverse_block(double* X, std::size_t ld, std::size_t m) override { return static_cast<bool>(lu_.apply_inverse_block(X, ld, m)); }
+  void multiply(const double* x, double* y) const override;
+  std::string name() const override { return "UMFPACK"; }
+
+ private:
+  SparseLU& lu_;
+  const CsrMatrix& A0_;
+};
+
+/// A = A0 + E_R D with A0 factorized (FactoredBase) and D the differences of the rows R (|R| = rank):
 /// Woodbury's identity in row form (Hager 1989, "Updating the inverse of a matrix", SIAM Rev. 31),
 ///   A^-1 b = y - W (I + D W)^-1 D y,   y = A0^-1 b,   W = A0^-1 E_R  (n x |R|).
 /// A row entering R costs one A0 solve (its column of W); a row already in R only changes D.
@@ -38,6 +71,8 @@ class WoodburyRowUpdate {
  public:
   /// `lu` must hold the factorization of `A0`; both must outlive this object.
   WoodburyRowUpdate(SparseLU& lu, const CsrMatrix& A0, std::size_t max_rank);
+  /// Any factorized base (it must outlive this object).
+  WoodburyRowUpdate(FactoredBase& base, std::size_t max_rank);
 
   /// Row i of A becomes (A0 row i) + delta (replacing an earlier delta of row i; an empty delta
   /// makes row i equal to A0's again). Returns false, and changes nothing, when row i is new and
@@ -59,8 +94,8 @@ class WoodburyRowUpdate {
   const WoodburyStats& stats() const { return stats_; }
 
  private:
-  SparseLU& lu_;
-  const CsrMatrix& A0_;
+  std::unique_ptr<FactoredBase> own_;        // the SparseLU constructor's adaptor
+  FactoredBase& base_;
   std::size_t n_, max_rank_;
   std::vector<int> rows_;                    // slot -> row index
   std::unordered_map<int, std::size_t> slot_;  // row index -> slot

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # mpirun -n N ccmpd run with solver.type "petsc": N = 1, 2 and 4 ranks reproduce the direct solver's
-# bond state at every step and its reactions to 1e-8 (2D coarse three-point bending; 3D Brokenshire
-# tiny on 1 and 2 ranks); one result document on stdout and one set of files from rank 0; a bad
+# bond state at every step and its reactions to 1e-8 (2D coarse three-point bending, with GAMG and
+# with MUMPS + Woodbury row updates; 3D Brokenshire tiny on 1 and 2 ranks); one result document on stdout and one set of files from rank 0; a bad
 # PETSc option exits 2 naming /solver/petsc_options once; a non-PETSc spec on 2 ranks exits 2.
 set -euo pipefail
 ccmpd="$1"; src="$2"
@@ -40,6 +40,33 @@ for n in 1 2 4; do
   "${mpi[@]}" -n "$n" "$ccmpd" run -q "$tmp/tpb_petsc.json" --out "$tmp/tpb_out$n" > "$tmp/tpb_petsc$n.out"
   compare "$tmp/tpb_direct.out" "$tmp/tpb_petsc$n.out" F_A F_B F_C F_C_scheme2
   [ -f "$tmp/tpb_out$n/result.json" ] || { echo "FAIL: $n ranks wrote no result.json"; exit 1; }
+done
+
+# MUMPS keeps its factors across break events and takes the driver's Woodbury row updates, the
+# update replicated on every rank: on 1, 2 and 4 ranks the same bond state as the direct run, the
+# factors kept through every event (set up once, and once more after a re-split of the rows), and
+# on one rank the same W columns and largest rank as the direct driver's updates of its UMFPACK LU.
+with_solver "$src/jobs/three_point_bending/coarse.json" \
+  '{"type":"petsc","petsc_options":"-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps"}' "$tmp/tpb_mumps.json"
+for n in 1 2 4; do
+  "${mpi[@]}" -n "$n" "$ccmpd" run -q "$tmp/tpb_mumps.json" > "$tmp/tpb_mumps$n.out"
+  compare "$tmp/tpb_direct.out" "$tmp/tpb_mumps$n.out" F_A F_B F_C F_C_scheme2
+  python3 - "$tmp/tpb_direct.out" "$tmp/tpb_mumps$n.out" <<'PY'
+import json, sys
+d, m = (json.load(open(f)) for f in sys.argv[1:])
+num, sd, sm = m["numerics"], d["solver"], m["solver"]
+assert num["update"] == "woodbury" and num["woodbury_solves"] > 0 and num["woodbury_refused"] == 0, num
+# A re-split of the rows by weight (at the PD seed, on more than one rank) sets the factors up anew.
+assert num["pc_setups"] == 1 + num["rank_splits"] and num["pc_rebuilds"] == 0, num
+if num["rank_splits"] == 0:
+    assert sm["woodbury_columns"] == sd["woodbury_columns"] > 0, (sm["woodbury_columns"], sd["woodbury_columns"])
+    assert sm["woodbury_max_rank"] == sd["woodbury_max_rank"], (sm["woodbury_max_rank"], sd["woodbury_max_rank"])
+else:  # the re-split's new base: rows that the base already had become new columns again
+    assert sm["woodbury_columns"] > 0, sm
+assert num["worst_residual"] <= 1e-10, num
+print(f"  MUMPS + Woodbury on {num['ranks']} rank(s): {num['woodbury_solves']} updates, {num['pc_setups']} factorization(s), "
+      f"{sm['woodbury_columns']} W columns (direct: {sd['woodbury_columns']}), rank <= {sm['woodbury_max_rank']}")
+PY
 done
 
 with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"direct"}' "$tmp/bt_direct.json"

@@ -27,6 +27,7 @@ struct ServiceOptions {
   std::string owner = "test";  // worker lease owner prefix
   // Connection handling and health (server::HttpConfig's defaults unless a test shortens them).
   int http_threads = server::HttpConfig{}.threads;
+  int accept_threads = server::HttpConfig{}.accept_threads;
   double read_timeout_s = server::HttpConfig{}.read_timeout_s;
   int keep_alive_timeout_s = server::HttpConfig{}.keep_alive_timeout_s;
   int keep_alive_max = server::HttpConfig{}.keep_alive_max;
@@ -64,6 +65,7 @@ class InProcessService {
     hc.token = o.token;
     hc.max_body = o.max_body;
     hc.threads = o.http_threads;
+    hc.accept_threads = o.accept_threads;
     hc.read_timeout_s = o.read_timeout_s;
     hc.keep_alive_timeout_s = o.keep_alive_timeout_s;
     hc.keep_alive_max = o.keep_alive_max;

@@ -140,6 +140,40 @@ TEST(Http, SlowLorisConnectionsDoNotStarveHealth) {
   for (int fd : loris) ::close(fd);
 }
 
+// Two threads accept on the one socket, and both hand connections to one pool of --http-threads:
+// with 2 threads held by slow-loris connections a third request waits until the read time-out
+// frees one (each accepting loop with a pool of its own would have answered it at once).
+TEST(Http, AcceptingThreadsShareOneConnectionPool) {
+  Options o;
+  o.start_workers = false;
+  o.http_threads = 2;
+  o.accept_threads = 2;
+  o.read_timeout_s = 1.5;
+  TestServer s(o);
+  // Both loops are waiting in accept() before the first connection, and each connection is taken
+  // before the next arrives, so the kernel hands them out in turn (with a pool per loop, the third
+  // would find a free thread).
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  std::vector<int> loris;
+  for (int i = 0; i < 2; ++i) {
+    const int fd = connect_to(s.port(), 0.2);
+    ASSERT_GE(fd, 0);
+    send_all(fd, "GET /v1/health HTT");
+    loris.push_back(fd);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  httplib::Client c("127.0.0.1", s.port());
+  c.set_read_timeout(5, 0);
+  const auto t0 = Steady::now();
+  auto health = c.Get("/v1/health");
+  const double took = seconds_since(t0);
+  ASSERT_TRUE(health);
+  EXPECT_EQ(health->status, 200);
+  EXPECT_GE(took, 0.9) << "answered while both connection threads were held";
+  EXPECT_LT(took, 4.0);
+  for (int fd : loris) ::close(fd);
+}
+
 // Keep-alive is bounded: an idle keep-alive connection is closed after the idle time-out, and a
 // connection serves at most keep_alive_max requests (the last answer says Connection: close).
 TEST(Http, KeepAliveIsBoundedInTimeAndRequests) {

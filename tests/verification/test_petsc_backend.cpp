@@ -71,10 +71,11 @@ TEST(PetscBackend, UnitDirichletRowsGiveTheSameRun) {
 }
 
 TEST(PetscBackend, MumpsThroughPetscOptionsRebuildsItsFactorsOnChange) {
-  // A distributed LU: exact solves, and a reused factorization of an older K is no preconditioner
-  // for preonly, so every change of K rebuilds it (the rebuild path of the reuse rule).
-  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  // A distributed LU with fracture.update "refactorize": exact solves, and a factorization of an
+  // older K does not solve this one (preonly), so every change of K rebuilds it.
+  auto doc = load_json("tests/specs/brokenshire_tiny.json");
   const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  doc["fracture"]["update"] = "refactorize";
   const Result lu = run_or_fail(parse_or_fail(
       with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps"}})));
   expect_same_load_path(lu, direct, {"F_A", "F_B", "F_C", "F_D"}, 1e-8);
@@ -84,6 +85,47 @@ TEST(PetscBackend, MumpsThroughPetscOptionsRebuildsItsFactorsOnChange) {
   EXPECT_GT(num.at("pc_rebuilds").get<int>(), 0);
   EXPECT_EQ(num.at("pc_setups").get<int>(), num.at("pc_rebuilds").get<int>() + 1);  // scheme 1's KSP: one cold setup
   EXPECT_EQ(num.at("scheme2").at("pc_setups").get<int>(), num.at("scheme2").at("pc_rebuilds").get<int>() + 1);
+}
+
+TEST(PetscBackend, MumpsKeepsItsFactorsAndTakesWoodburyRowUpdates) {
+  // The default for a factorization: its factors are kept and each changed K is the Woodbury row
+  // update of linalg/woodbury.hpp on top of them, as the direct driver does with its UMFPACK LU.
+  const auto doc = load_json("jobs/three_point_bending/coarse.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result lu = run_or_fail(parse_or_fail(
+      with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps"}})));
+  expect_same_load_path(lu, direct, {"F_A", "F_B", "F_C", "F_C_scheme2"}, 1e-8);
+  const auto& num = lu.extra.at("numerics");
+  EXPECT_EQ(num.at("update"), "woodbury");
+  EXPECT_EQ(lu.extra.at("scene_parameters").at("fracture").at("update"), "woodbury");
+  // Scheme 1's factors of the first solve serve every break event.
+  EXPECT_EQ(num.at("pc_setups").get<int>(), 1) << num.dump();
+  EXPECT_EQ(num.at("pc_rebuilds").get<int>(), 0) << num.dump();
+  EXPECT_EQ(num.at("woodbury_refused").get<int>(), 0) << num.dump();
+  EXPECT_EQ(num.at("woodbury_solves").get<int>(), direct.extra.at("break_events").get<int>() + 1) << num.dump();  // the PD seed and each event
+  // The changed rows it finds are the direct driver's: the same W columns and largest rank.
+  const auto& sd = direct.extra.at("solver");
+  const auto& sl = lu.extra.at("solver");
+  EXPECT_GT(sd.at("woodbury_columns").get<long long>(), 0);
+  EXPECT_EQ(sl.at("woodbury_columns"), sd.at("woodbury_columns"));
+  EXPECT_EQ(sl.at("woodbury_max_rank"), sd.at("woodbury_max_rank"));
+  EXPECT_LE(num.at("worst_residual").get<double>(), 1e-10);
+}
+
+TEST(PetscBackend, WoodburyNeedsAFactorizationAndGmresIsRefused) {
+  auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const std::string lu = "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps";
+  doc["fracture"]["update"] = "woodbury";
+  EXPECT_TRUE(parse_spec(with_solver(doc, {{"type", "petsc"}, {"petsc_options", lu}})));
+  // The last value of an option counts, as in PETSc's database.
+  auto gamg_last = parse_spec(with_solver(doc, {{"type", "petsc"}, {"petsc_options", lu + " -ksp_type gmres"}}));
+  ASSERT_FALSE(gamg_last);
+  EXPECT_EQ(gamg_last.errors()[0].pointer, "/fracture/update");
+  EXPECT_NE(gamg_last.errors()[0].reason.find("-ksp_type preonly -pc_type lu"), std::string::npos) << gamg_last.errors()[0].reason;
+  doc["fracture"]["update"] = "gmres";
+  auto gmres = parse_spec(with_solver(doc, {{"type", "petsc"}, {"petsc_options", lu}}));
+  ASSERT_FALSE(gmres);
+  EXPECT_EQ(gmres.errors()[0].pointer, "/fracture/update");
 }
 
 TEST(PetscBackend, AnOptionPetscDoesNotUseIsAnInvalidSpec) {
@@ -113,6 +155,19 @@ TEST(PetscBackend, AnIterationLimitBelowConvergenceIsANumericalErrorAtSolver) {
   EXPECT_EQ(errors[0].kind, ErrorKind::numerical);
   EXPECT_NE(errors[0].reason.find("DIVERGED_ITS"), std::string::npos) << errors[0].reason;
   EXPECT_EQ(exit_code(errors[0].kind), 1);
+}
+
+TEST(PetscBackend, AFactorizationThatFailsIsNamedNotBlamedOnTheIterationLimit) {
+  // MUMPS held to 1 MB of working memory (ICNTL(23)) cannot factorize: a numerical error at
+  // /solver that names the failed preconditioner (as the full model's factorization out of memory).
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const auto errors = run_errors(with_solver(
+      doc, {{"type", "petsc"}, {"petsc_options", "-ksp_type preonly -pc_type lu -pc_factor_mat_solver_type mumps -mat_mumps_icntl_23 1"}}));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].pointer, "/solver");
+  EXPECT_EQ(errors[0].kind, ErrorKind::numerical);
+  EXPECT_NE(errors[0].reason.find("the preconditioner failed (FACTOR_"), std::string::npos) << errors[0].reason;
+  EXPECT_EQ(errors[0].reason.find("max_iterations"), std::string::npos) << errors[0].reason;
 }
 
 TEST(PetscBackend, LuUpdatesAreRefusedAtFractureUpdate) {
