@@ -2,7 +2,7 @@
 // each over one keep-alive connection or a new connection per request. Prints per run the
 // requests, p50/p99/max latency and the requests that timed out (no answer within 2 s).
 //
-//   ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads N]
+//   ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads N] [--accept-threads N]
 //                            [--workers 1] [--job-nice 10] [--idle] [--refine 20000]
 //
 // The server is started as a child on a temporary data directory (--workers jobs at once, each
@@ -84,20 +84,35 @@ Figures poll(int port, const std::string& path, int pollers, double seconds, boo
 
 int main(int argc, char** argv) {
   std::string binary = argc > 1 && argv[1][0] != '-' ? argv[1] : std::string(CCMPD_BINARY);
-  int pollers = 50, threads = 64, workers = 1, job_nice = 10;
+  int pollers = 50, threads = 64, workers = 1, job_nice = 10, accept_threads = 0;  // 0: the server's default
   double seconds = 10;
   double refine = 20000;  // --refine: dx = 1/refine (20000: about 0.25 s a job)
   bool idle = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--idle") idle = true;
-    else if (i + 1 >= argc) break;
+    if (a == "--help" || a == "-h") {
+      std::printf("usage: ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads 64]\n"
+                  "         [--accept-threads N (passed as --http-accept-threads; default: the server's)]\n"
+                  "         [--workers 1] [--job-nice 10] [--idle] [--refine 20000]\n");
+      return 0;
+    }
+    if (i == 1 && a[0] != '-') continue;  // the binary
+    if (a == "--idle") { idle = true; continue; }
+    if (i + 1 >= argc || a[0] != '-') {
+      std::fprintf(stderr, "ccmpd_bench_service_load: unknown or incomplete option %s (see --help)\n", a.c_str());
+      return 2;
+    }
+    if (a == "--accept-threads") accept_threads = std::atoi(argv[++i]);
     else if (a == "--pollers") pollers = std::atoi(argv[++i]);
     else if (a == "--seconds") seconds = std::atof(argv[++i]);
     else if (a == "--http-threads") threads = std::atoi(argv[++i]);
     else if (a == "--workers") workers = std::atoi(argv[++i]);
     else if (a == "--job-nice") job_nice = std::atoi(argv[++i]);
     else if (a == "--refine") refine = std::atof(argv[++i]);
+    else {
+      std::fprintf(stderr, "ccmpd_bench_service_load: unknown option %s (see --help)\n", a.c_str());
+      return 2;
+    }
   }
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccmpd-load-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
@@ -105,9 +120,13 @@ int main(int argc, char** argv) {
   const pid_t server = ::fork();
   if (server == 0) {
     std::freopen((dir / "server.log").c_str(), "w", stderr);
-    const std::string t = std::to_string(threads), w = std::to_string(workers), n = std::to_string(job_nice);
-    ::execl(binary.c_str(), binary.c_str(), "serve", "--data", (dir / "data").c_str(), "--port", "0", "--port-file", port_file.c_str(),
-            "--workers", w.c_str(), "--http-threads", t.c_str(), "--job-nice", n.c_str(), static_cast<char*>(nullptr));
+    const std::string t = std::to_string(threads), w = std::to_string(workers), n = std::to_string(job_nice),
+                      a = std::to_string(accept_threads), data = (dir / "data").string();
+    std::vector<const char*> args{binary.c_str(), "serve", "--data", data.c_str(), "--port", "0", "--port-file", port_file.c_str(),
+                                  "--workers", w.c_str(), "--http-threads", t.c_str(), "--job-nice", n.c_str()};
+    if (accept_threads > 0) args.insert(args.end(), {"--http-accept-threads", a.c_str()});
+    args.push_back(nullptr);
+    ::execv(binary.c_str(), const_cast<char* const*>(args.data()));
     ::_exit(127);
   }
   int port = 0;
@@ -146,8 +165,8 @@ int main(int argc, char** argv) {
   // Pollers read the first page of the study (its counts are always whole), as the dashboard does.
   const std::string path = r->get_header_value("Location") + "?limit=20";
   std::this_thread::sleep_for(std::chrono::seconds(1));
-  std::printf("server: --http-threads %d, %d worker(s) at --job-nice %d running %s; %d pollers, %.0f s each, 10 GETs/s per poller, 2 s time-out\n",
-              threads, workers, job_nice, path.c_str(), pollers, seconds);
+  std::printf("server: --http-threads %d, --http-accept-threads %s, %d worker(s) at --job-nice %d running %s; %d pollers, %.0f s each, 10 GETs/s per poller, 2 s time-out\n",
+              threads, accept_threads > 0 ? std::to_string(accept_threads).c_str() : "(default)", workers, job_nice, path.c_str(), pollers, seconds);
   std::printf("%-22s %9s %9s %9s %9s %9s %7s\n", "connections", "requests", "p50 ms", "p99 ms", "max ms", "timeouts", "errors");
   for (const bool keep_alive : {true, false}) {
     const Figures f = poll(port, path, pollers, seconds, keep_alive);

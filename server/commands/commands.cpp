@@ -164,6 +164,9 @@ class Commands final : public ServiceCommands {
     serve_->add_option("--http-threads", http_threads_,
                        "connection threads: each open connection (a slow or idle keep-alive client too) holds one while it is read")
         ->capture_default_str()->check(CLI::Range(4, 4096));
+    serve_->add_option("--http-accept-threads", http_accept_threads_,
+                       "threads accepting new connections (they share the --http-threads pool)")
+        ->capture_default_str()->check(CLI::Range(1, 16));
     serve_->add_option("--http-read-timeout", http_read_timeout_,
                        "seconds a connection may send nothing (request line, headers, body) before it is closed")
         ->capture_default_str()->check(CLI::Range(0.1, 3600.0));
@@ -196,6 +199,7 @@ class Commands final : public ServiceCommands {
     http.port = port_;
     http.max_body = max_body_;
     http.threads = http_threads_;
+    http.accept_threads = http_accept_threads_;
     http.read_timeout_s = http_read_timeout_;
     http.write_timeout_s = http_read_timeout_;
     http.keep_alive_timeout_s = keep_alive_timeout_;
@@ -381,6 +385,7 @@ class Commands final : public ServiceCommands {
   std::string study_path_, format_ = "json";
   bool force_ = false, quiet_ = false, retry_failed_ = false;
   int http_threads_ = 64, keep_alive_timeout_ = 5, keep_alive_max_ = 100;
+  int http_accept_threads_ = HttpConfig{}.accept_threads;
   double http_read_timeout_ = 5.0;
 };
 
