@@ -102,6 +102,20 @@ double seconds_until_closed(int fd, double limit_s) {
   return -1.0;
 }
 
+/// n connections that each send part of a request line and stop (pause_ms between them); fewer
+/// when a connection fails.
+std::vector<int> open_slow_loris(int port, int n, int pause_ms) {
+  std::vector<int> fds;
+  for (int i = 0; i < n; ++i) {
+    const int fd = connect_to(port, 0.2);
+    if (fd < 0) break;
+    send_all(fd, "GET /v1/health HTT");
+    fds.push_back(fd);
+    if (pause_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
+  }
+  return fds;
+}
+
 std::string header_of(const httplib::Result& r, const char* name) { return r ? r->get_header_value(name) : std::string(); }
 
 json table3() { return ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json")); }
@@ -116,13 +130,8 @@ TEST(Http, SlowLorisConnectionsDoNotStarveHealth) {
   o.start_workers = false;
   o.read_timeout_s = 2.0;
   TestServer s(o);
-  std::vector<int> loris;
-  for (int i = 0; i < 24; ++i) {
-    const int fd = connect_to(s.port(), 0.2);
-    ASSERT_GE(fd, 0);
-    send_all(fd, "GET /v1/health HTT");
-    loris.push_back(fd);
-  }
+  const std::vector<int> loris = open_slow_loris(s.port(), 24, 0);
+  ASSERT_EQ(loris.size(), 24u);
   std::this_thread::sleep_for(std::chrono::milliseconds(300));  // every one of them is being read
   httplib::Client c("127.0.0.1", s.port());
   c.set_connection_timeout(2, 0);
@@ -154,14 +163,8 @@ TEST(Http, AcceptingThreadsShareOneConnectionPool) {
   // before the next arrives, so the kernel hands them out in turn (with a pool per loop, the third
   // would find a free thread).
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  std::vector<int> loris;
-  for (int i = 0; i < 2; ++i) {
-    const int fd = connect_to(s.port(), 0.2);
-    ASSERT_GE(fd, 0);
-    send_all(fd, "GET /v1/health HTT");
-    loris.push_back(fd);
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
+  const std::vector<int> loris = open_slow_loris(s.port(), 2, 100);
+  ASSERT_EQ(loris.size(), 2u);
   httplib::Client c("127.0.0.1", s.port());
   c.set_read_timeout(5, 0);
   const auto t0 = Steady::now();
