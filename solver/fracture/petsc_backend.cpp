@@ -154,8 +154,10 @@ class PetscFactoredBase final : public FactoredBase {
         std::vector<double> all(static_cast<std::size_t>(offsets.back()));
         MPI_Allgatherv(mine.data(), count, MPI_DOUBLE, all.data(), counts.data(), offsets.data(), MPI_DOUBLE, PETSC_COMM_WORLD);
         // The ranks' rows are consecutive in rank order: row j of the whole is all[j * m ...].
-        for (std::size_t j = 0; j < total_; ++j)
-          for (std::size_t k = 0; k < m; ++k) X[j * ld + k] = all[j * m + k];
+        // (X stays as it was on a failure: the caller then solves its columns one by one.)
+        if (ok)
+          for (std::size_t j = 0; j < total_; ++j)
+            for (std::size_t k = 0; k < m; ++k) X[j * ld + k] = all[j * m + k];
       }
     }
     if (B) MatDestroy(&B);
