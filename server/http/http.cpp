@@ -630,15 +630,19 @@ struct HttpService::Impl {
     get_from_store(R"(/v1/studies/([^/]+)/report)", [this](const Request& req, Response& res) {
       auto study = find_study(req, res);
       if (!study) return;
-      const json report = study_report(*study, store.study_points(study->id));
+      // The query first: a bad one costs nothing (an error answer is never kept, so each one would
+      // build the whole report again, one after the other for identical requests).
       const std::string format = req.has_param("format") ? req.get_param_value("format") : "json";
+      if (format != "csv" && format != "json") {
+        send_problem(res, req, 400, "Bad Query", "format must be json or csv");
+        return;
+      }
+      const json report = study_report(*study, store.study_points(study->id));
       if (format == "csv") {
         res.status = 200;
         res.set_content(report_csv(report), "text/csv; charset=utf-8");
-      } else if (format == "json") {
-        send_json(res, 200, report);
       } else {
-        send_problem(res, req, 400, "Bad Query", "format must be json or csv");
+        send_json(res, 200, report);
       }
     });
 
