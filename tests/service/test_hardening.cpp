@@ -322,6 +322,28 @@ TEST(Http, HealthReportsADegradedStore) {
   EXPECT_EQ(json::parse(again->body)["status"], "ok");
 }
 
+// The report's format is checked before the report is built: a bad one is a 400 naming the choices
+// (it is never kept, and each would otherwise build the whole report again).
+TEST(Http, AReportInAnUnknownFormatIs400) {
+  TestServer s(opts_no_workers());
+  auto c = s.client();
+  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string report = r->get_header_value("Location") + "/report";
+  auto bad = c.Get((report + "?format=xml").c_str());
+  ASSERT_TRUE(bad);
+  EXPECT_EQ(bad->status, 400);
+  EXPECT_NE(bad->body.find("format must be json or csv"), std::string::npos) << bad->body;
+  auto csv = c.Get((report + "?format=csv").c_str());
+  ASSERT_TRUE(csv);
+  EXPECT_EQ(csv->status, 200);
+  EXPECT_EQ(csv->get_header_value("Content-Type").rfind("text/csv", 0), 0u);
+  auto plain = c.Get(report.c_str());
+  ASSERT_TRUE(plain);
+  EXPECT_EQ(plain->status, 200);
+  EXPECT_TRUE(json::parse(plain->body, nullptr, false).is_object()) << plain->body;
+}
+
 // GET /v1/studies/{id}?offset=&limit= pages the points; counts, done and total are the whole study's.
 TEST(Http, StudyPointsArePagedCountsStayWhole) {
   TestServer s(opts_no_workers());
