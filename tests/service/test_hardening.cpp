@@ -120,6 +120,16 @@ std::string header_of(const httplib::Result& r, const char* name) { return r ? r
 
 json table3() { return ccmpd::test::read_json(ccmpd::test::source_path("jobs/studies/table3.json")); }
 
+/// POSTs table 3's study; its Location ("" and a test failure unless the answer is 202).
+std::string submit_table3(httplib::Client& c) {
+  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
+  if (!r || r->status != 202) {
+    ADD_FAILURE() << "POST /v1/studies: " << (r ? std::to_string(r->status) + " " + r->body : std::string("no answer"));
+    return "";
+  }
+  return r->get_header_value("Location");
+}
+
 }  // namespace
 
 // Slow-loris: clients that open a connection, send part of a request line and never finish hold a
@@ -327,9 +337,9 @@ TEST(Http, HealthReportsADegradedStore) {
 TEST(Http, AReportInAnUnknownFormatIs400) {
   TestServer s(opts_no_workers());
   auto c = s.client();
-  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
-  ASSERT_EQ(r->status, 202);
-  const std::string report = r->get_header_value("Location") + "/report";
+  const std::string loc = submit_table3(c);
+  ASSERT_FALSE(loc.empty());
+  const std::string report = loc + "/report";
   auto bad = c.Get((report + "?format=xml").c_str());
   ASSERT_TRUE(bad);
   EXPECT_EQ(bad->status, 400);
@@ -348,9 +358,8 @@ TEST(Http, AReportInAnUnknownFormatIs400) {
 TEST(Http, StudyPointsArePagedCountsStayWhole) {
   TestServer s(opts_no_workers());
   auto c = s.client();
-  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
-  ASSERT_EQ(r->status, 202);
-  const std::string loc = r->get_header_value("Location");
+  const std::string loc = submit_table3(c);
+  ASSERT_FALSE(loc.empty());
   const json whole = json::parse(c.Get(loc.c_str())->body);
   ASSERT_EQ(whole["points"].size(), 5u);
   EXPECT_FALSE(whole.contains("next_offset"));
@@ -378,9 +387,9 @@ TEST(Http, StudyPointsArePagedCountsStayWhole) {
 TEST(Http, GetAnswersAreKeptUntilTheStoreChanges) {
   TestServer s(opts_no_workers());
   auto c = s.client();
-  auto r = c.Post("/v1/studies", table3().dump(), "application/json");
-  ASSERT_EQ(r->status, 202);
-  const std::string page = r->get_header_value("Location") + "?limit=2";
+  const std::string loc = submit_table3(c);
+  ASSERT_FALSE(loc.empty());
+  const std::string page = loc + "?limit=2";
   auto cache_counts = [&] { return json::parse(c.Get("/v1/health")->body)["answer_cache"]; };
   const json before = cache_counts();
   const auto first = c.Get(page.c_str());
@@ -395,7 +404,7 @@ TEST(Http, GetAnswersAreKeptUntilTheStoreChanges) {
   EXPECT_EQ(json::parse(first->body)["counts"]["queued"], 5);
 
   // Another query of the same path is another answer.
-  const json whole = json::parse(c.Get(r->get_header_value("Location").c_str())->body);
+  const json whole = json::parse(c.Get(loc.c_str())->body);
   EXPECT_EQ(whole["points"].size(), 5u);
 
   // A worker claims point 0's job: the next answer shows it running.
