@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <condition_variable>
 #include <stdexcept>
+#include <unordered_map>
 #include <utility>
 
 #include "store/sqlite_statement.hpp"
@@ -497,12 +498,18 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
   Stmt insert(db_, kInsertJob);
   Stmt add_point(db_, "INSERT INTO study_points(study_id, point, job_id, vals) VALUES(?1, ?2, ?3, ?4)");
   std::optional<std::pair<std::int64_t, json>> base;  // stored with the study's first new job
+  // Without force, the job each spec hash got in this study: what live_job would find again (the
+  // job found, or the one just inserted), without a query per repeated point.
+  std::unordered_map<std::string, std::int64_t> job_of_hash;
   for (std::size_t i = 0; i < points.size(); ++i) {
-    const NewJob& job = points[i].job;
+    const NewJob& job = *points[i].job;
     std::optional<std::int64_t> job_id;
-    if (!force) job_id = live_job(find, job.spec_hash);
+    if (!force) {
+      if (const auto it = job_of_hash.find(job.spec_hash); it != job_of_hash.end()) job_id = it->second;
+      else job_id = live_job(find, job.spec_hash);
+    }
     if (!job_id) {
-      if (!base) base = study_base(db_, points.front().job.spec_hash, points.front().job.spec);
+      if (!base) base = study_base(db_, points.front().job->spec_hash, points.front().job->spec);
       // The patch is kept where it gives back the very text that was hashed (json::diff, by ==,
       // may leave a base's 1 where the spec has 1.0; parse_spec's resolved specs have no such pair).
       json patch = json::diff(base->second, job.spec);
@@ -511,6 +518,7 @@ SubmitOutcome Store::submit_study(const std::string& hash, const json& doc, cons
       else
         job_id = insert_job_row(db_, insert, job.spec_hash, job.spec.dump(), std::nullopt, job.scene, max_attempts, now);
     }
+    if (!force) job_of_hash.emplace(job.spec_hash, *job_id);
     add_point.reset().bind(1, out.id).bind(2, static_cast<std::int64_t>(i)).bind(3, *job_id).bind(4, points[i].values.dump());
     add_point.exec();
   }

@@ -134,9 +134,13 @@ struct NewJob {
   std::string scene;
 };
 
+/// A point of a study to store: its swept values and its job. Points with equal specs share one
+/// NewJob (prepare_study checks each distinct spec once).
 struct StudyPointInput {
+  StudyPointInput(json values_, NewJob job_) : values(std::move(values_)), job(std::make_shared<const NewJob>(std::move(job_))) {}
+  StudyPointInput(json values_, std::shared_ptr<const NewJob> job_) : values(std::move(values_)), job(std::move(job_)) {}
   json values;
-  NewJob job;
+  std::shared_ptr<const NewJob> job;
 };
 
 struct SubmitOutcome {

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <exception>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <set>
@@ -93,9 +94,15 @@ bool apply(json& doc, const std::string& pointer, const json& value, std::string
   }
 }
 
-}  // namespace
+/// A sweep that passed its structure checks: the keys (in key order), their lists, the point count.
+struct SweepPlan {
+  std::string mode = "product";
+  std::vector<std::string> keys;
+  std::vector<const json*> lists;
+  std::size_t count = 1;
+};
 
-Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max_points) {
+Outcome<SweepPlan> plan_sweep(const json& study, std::size_t max_points) {
   std::vector<Error> errors;
   if (!study.is_object()) return invalid("", "a study must be a JSON object with base, sweep and mode");
   for (const auto& [key, value] : study.items()) {
@@ -104,11 +111,11 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
   }
   if (!study.contains("base")) errors.push_back(invalid("/base", "missing: the base spec"));
   else if (!study["base"].is_object()) errors.push_back(invalid("/base", "must be a spec object"));
-  std::string mode = "product";
+  SweepPlan plan;
   if (study.contains("mode")) {
     if (!study["mode"].is_string() || (study["mode"] != "product" && study["mode"] != "zip"))
       errors.push_back(invalid("/mode", "must be \"product\" or \"zip\""));
-    else mode = study["mode"].get<std::string>();
+    else plan.mode = study["mode"].get<std::string>();
   }
   // Both are listed and shown verbatim: strings of bounded size only.
   const std::pair<const char*, std::size_t> texts[] = {{"name", kMaxStudyName}, {"description", kMaxStudyDescription}};
@@ -119,12 +126,13 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
     else if (it->get_ref<const std::string&>().size() > limit)
       errors.push_back(invalid(std::string("/") + key, "must be at most " + std::to_string(limit) + " bytes long"));
   }
-  json sweep = json::object();
+  static const json no_sweep = json::object();
+  const json* sweep = &no_sweep;
   if (study.contains("sweep")) {
     if (!study["sweep"].is_object()) errors.push_back(invalid("/sweep", "must be an object of JSON Pointer -> array of values"));
-    else sweep = study["sweep"];
+    else sweep = &study["sweep"];
   }
-  for (const auto& [key, values] : sweep.items()) {
+  for (const auto& [key, values] : sweep->items()) {
     if (key.empty() || key[0] != '/') {
       errors.push_back(invalid(sweep_pointer(key), "the key must be a JSON Pointer into the base spec, e.g. \"/grid/dx\""));
       continue;
@@ -140,55 +148,80 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
   }
   if (!errors.empty()) return errors;
 
-  std::vector<std::string> keys;
-  std::vector<std::size_t> sizes;
-  for (const auto& [key, values] : sweep.items()) {
-    keys.push_back(key);
-    sizes.push_back(values.size());
+  for (const auto& [key, values] : sweep->items()) {
+    plan.keys.push_back(key);
+    plan.lists.push_back(&values);
   }
-  std::size_t count = 1;
-  if (mode == "zip" && !keys.empty()) {
-    count = sizes.front();
-    for (std::size_t k = 1; k < keys.size(); ++k) {
-      if (sizes[k] != count)
-        errors.push_back(invalid(sweep_pointer(keys[k]), "zip needs lists of equal length: " + std::to_string(sizes[k]) +
-                                                             " values here, " + std::to_string(count) + " at " +
-                                                             sweep_pointer(keys.front())));
+  const auto size = [&](std::size_t k) { return plan.lists[k]->size(); };
+  if (plan.mode == "zip" && !plan.keys.empty()) {
+    plan.count = size(0);
+    for (std::size_t k = 1; k < plan.keys.size(); ++k) {
+      if (size(k) != plan.count)
+        errors.push_back(invalid(sweep_pointer(plan.keys[k]), "zip needs lists of equal length: " + std::to_string(size(k)) +
+                                                                  " values here, " + std::to_string(plan.count) + " at " +
+                                                                  sweep_pointer(plan.keys.front())));
     }
     if (!errors.empty()) return errors;
   } else {
-    for (auto n : sizes) {
-      if (count > max_points) break;
-      count *= n;
+    for (std::size_t k = 0; k < plan.keys.size(); ++k) {
+      if (plan.count > max_points) break;
+      plan.count *= size(k);
     }
   }
-  if (count > max_points)
-    return invalid("/sweep", "the sweep has " + std::to_string(count) + " points or more; at most " +
+  if (plan.count > max_points)
+    return invalid("/sweep", "the sweep has " + std::to_string(plan.count) + " points or more; at most " +
                                  std::to_string(max_points) + " are allowed");
+  return plan;
+}
 
+/// Point p's index into each key's list: product, the last key (in key order) varies fastest;
+/// zip, index p in every list.
+std::vector<std::size_t> point_index(const SweepPlan& plan, std::size_t p) {
+  std::vector<std::size_t> index(plan.keys.size());
+  std::size_t rest = p;
+  for (std::size_t k = plan.keys.size(); k-- > 0;) {
+    if (plan.mode == "zip") index[k] = p;
+    else { index[k] = rest % plan.lists[k]->size(); rest /= plan.lists[k]->size(); }
+  }
+  return index;
+}
+
+/// The swept values {pointer: value} and their indices {pointer: index} of a point.
+void point_values(const SweepPlan& plan, const std::vector<std::size_t>& index, json& values, json& indices) {
+  values = json::object();
+  indices = json::object();
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) {
+    values[plan.keys[k]] = (*plan.lists[k])[index[k]];
+    indices[plan.keys[k]] = index[k];
+  }
+}
+
+/// The point's spec: base with each swept value written at its pointer; the values that cannot be
+/// written are errors named by the point's own index.
+json point_spec(const json& base, const SweepPlan& plan, const std::vector<std::size_t>& index, std::vector<Error>& errors) {
+  json spec = base;
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) {
+    std::string why;
+    if (!apply(spec, plan.keys[k], (*plan.lists[k])[index[k]], why))
+      errors.push_back(invalid(sweep_pointer(plan.keys[k]) + "/" + std::to_string(index[k]),
+                               "cannot write this value into the base spec: " + why));
+  }
+  return spec;
+}
+
+}  // namespace
+
+Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max_points) {
+  auto plan = plan_sweep(study, max_points);
+  if (!plan) return plan.errors();
+  std::vector<Error> errors;
   std::vector<SweepPoint> points;
-  points.reserve(count);
-  for (std::size_t p = 0; p < count; ++p) {
+  points.reserve(plan->count);
+  for (std::size_t p = 0; p < plan->count; ++p) {
     SweepPoint point;
-    point.values = json::object();
-    point.indices = json::object();
-    point.spec = study["base"];
-    // product: the last key (in key order) varies fastest; zip: index p in every list.
-    std::size_t rest = p;
-    std::vector<std::size_t> index(keys.size());
-    for (std::size_t k = keys.size(); k-- > 0;) {
-      if (mode == "zip") index[k] = p;
-      else { index[k] = rest % sizes[k]; rest /= sizes[k]; }
-    }
-    for (std::size_t k = 0; k < keys.size(); ++k) {
-      const json& value = sweep[keys[k]][index[k]];
-      point.values[keys[k]] = value;
-      point.indices[keys[k]] = index[k];
-      std::string why;
-      if (!apply(point.spec, keys[k], value, why))
-        errors.push_back(invalid(sweep_pointer(keys[k]) + "/" + std::to_string(index[k]),
-                                 "cannot write this value into the base spec: " + why));
-    }
+    const auto index = point_index(*plan, p);
+    point_values(*plan, index, point.values, point.indices);
+    point.spec = point_spec(study["base"], *plan, index, errors);
     points.push_back(std::move(point));
   }
   if (!errors.empty()) return errors;
@@ -207,18 +240,28 @@ Outcome<NewJob> prepare_job(const json& spec_doc, ExpressionCheckMemo* memo) {
 
 namespace {
 
-// prepare_job of the points at `which`, spread over the machine's cores for a large study (each
-// point is checked on its own; parse_spec already serves concurrent requests).
-std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<SweepPoint>& points,
-                                                         const std::vector<std::size_t>& which) {
-  std::vector<std::optional<Outcome<NewJob>>> out(points.size());
+/// One distinct point as prepare_jobs leaves it: the values that could not be written into the
+/// base, or else the checked job.
+struct PreparedPoint {
+  std::vector<Error> write_errors;
+  std::optional<Outcome<NewJob>> job;
+};
+
+// Builds and checks the points at `which` (their spec is made, checked and dropped: the job keeps
+// the resolved one), spread over the machine's cores for a large study (each point is checked on
+// its own; parse_spec already serves concurrent requests).
+std::vector<PreparedPoint> prepare_jobs(const json& base, const SweepPlan& plan, const std::vector<std::size_t>& which) {
+  std::vector<PreparedPoint> out(which.size());
   ExpressionCheckMemo memo;  // the points of a study mostly share their displacement expressions
   std::atomic<std::size_t> next{0};
   std::mutex failed_mutex;
   std::exception_ptr failed;  // the first exception of any thread, rethrown to the caller
   auto work = [&] {
     try {
-      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) out[which[k]].emplace(prepare_job(points[which[k]].spec, &memo));
+      for (std::size_t k; (k = next.fetch_add(1)) < which.size();) {
+        const json spec = point_spec(base, plan, point_index(plan, which[k]), out[k].write_errors);
+        if (out[k].write_errors.empty()) out[k].job.emplace(prepare_job(spec, &memo));
+      }
     } catch (...) {
       std::lock_guard lock(failed_mutex);
       if (!failed) failed = std::current_exception();
@@ -237,41 +280,60 @@ std::vector<std::optional<Outcome<NewJob>>> prepare_jobs(const std::vector<Sweep
 }  // namespace
 
 Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) {
-  auto expanded = expand_sweep(study, max_points);
-  if (!expanded) return expanded.errors();
+  auto plan = plan_sweep(study, max_points);
+  if (!plan) return plan.errors();
+  const json& base = study["base"];
   PreparedStudy out;
-  out.mode = study.value("mode", "product");
-  const auto& points = *expanded;
+  out.mode = plan->mode;
+  const std::size_t n = plan->count;
   // Points with equal values are equal specs (the same base, the same keys): each distinct one is
-  // checked and hashed once (first[i]: the first point with point i's values).
-  std::vector<std::string> values_text(points.size());
-  std::vector<std::size_t> first(points.size()), last(points.size()), distinct;
+  // built, checked and hashed once, and its points share one job (first[i]: the first point with
+  // point i's values; slot[i]: first[i]'s place in `distinct`). A 10,000-point zip of one value
+  // is then one spec, not 10,000 copies of it.
+  std::vector<json> values(n);
+  std::vector<std::string> values_text(n);
+  std::vector<std::size_t> first(n), slot(n), distinct;
   {
     std::unordered_map<std::string, std::size_t> seen_values;
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      values_text[i] = points[i].values.dump();
-      first[i] = seen_values.emplace(values_text[i], i).first->second;
-      last[first[i]] = i;
-      if (first[i] == i) distinct.push_back(i);
+    json indices;
+    for (std::size_t i = 0; i < n; ++i) {
+      point_values(*plan, point_index(*plan, i), values[i], indices);
+      values_text[i] = values[i].dump();
+      const auto [at, added] = seen_values.emplace(values_text[i], i);
+      first[i] = at->second;
+      if (added) distinct.push_back(i);
+      slot[i] = added ? distinct.size() - 1 : slot[first[i]];
     }
   }
-  auto jobs = prepare_jobs(points, distinct);
+  auto prepared = prepare_jobs(base, *plan, distinct);
 
   std::vector<Error> errors;
+  // Values that cannot be written are reported for every point, as expand_sweep does (a repeated
+  // value named at each of its own indices), before any check of a spec.
+  for (std::size_t i = 0; i < n; ++i) {
+    if (prepared[slot[i]].write_errors.empty()) continue;
+    if (first[i] == i) errors.insert(errors.end(), prepared[slot[i]].write_errors.begin(), prepared[slot[i]].write_errors.end());
+    else (void)point_spec(base, *plan, point_index(*plan, i), errors);
+  }
+  if (!errors.empty()) return errors;
+
+  std::vector<std::shared_ptr<const NewJob>> jobs(distinct.size());
   std::set<std::pair<std::string, std::string>> seen;
   std::string hash_input = out.mode + "\n";
-  out.points.reserve(points.size());
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    Outcome<NewJob>& job = *jobs[first[i]];
+  out.points.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    Outcome<NewJob>& job = *prepared[slot[i]].job;
     if (!job) {
       if (first[i] != i) continue;  // a repeated invalid point would only repeat errors already kept
+      const auto index = point_index(*plan, i);
       for (const auto& e : job.errors()) {
         // Name the study's own pointer: the swept value if the error lies under a swept key.
         std::string where = "/base" + e.pointer;
-        for (const auto& [key, index] : points[i].indices.items()) {
+        for (std::size_t k = 0; k < plan->keys.size(); ++k) {
+          const std::string& key = plan->keys[k];
           if (e.pointer == key || e.pointer.rfind(key + "/", 0) == 0) {
             // The point's own index: a zip sweep repeats values (null in several places, say).
-            where = sweep_pointer(key) + "/" + std::to_string(index.get<std::size_t>());
+            where = sweep_pointer(key) + "/" + std::to_string(index[k]);
             break;
           }
         }
@@ -281,9 +343,10 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
       continue;
     }
     if (!errors.empty()) continue;  // nothing is stored: the remaining points only add their errors
-    hash_input += values_text[i] + " " + job->spec_hash + "\n";
-    // The last point with these values takes the job; the ones before it take copies.
-    out.points.push_back({points[i].values, last[first[i]] == i ? std::move(*job) : *job});
+    auto& shared = jobs[slot[i]];
+    if (!shared) shared = std::make_shared<const NewJob>(std::move(*job));  // job is spent: read shared below
+    hash_input += values_text[i] + " " + shared->spec_hash + "\n";
+    out.points.push_back({std::move(values[i]), shared});
   }
   if (!errors.empty()) return errors;
   out.hash = sha256_hex(hash_input);

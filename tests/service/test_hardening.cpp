@@ -666,8 +666,8 @@ TEST(StudyStorage, ALargeBaseIsStoredOncePerStudy) {
   const json two = {{"base", base}, {"mode", "zip"}, {"sweep", {{"/fracture/break_tolerance", {values[0], values[999]}}}}};
   auto prepared = prepare_study(two);
   ASSERT_TRUE(prepared.ok()) << prepared.errors().front().pointer << ": " << prepared.errors().front().reason;
-  EXPECT_EQ(prepared->points[0].job.spec_hash, inputs[0].job.spec_hash);
-  EXPECT_EQ(prepared->points[1].job.spec, inputs[999].job.spec);
+  EXPECT_EQ(prepared->points[0].job->spec_hash, inputs[0].job->spec_hash);
+  EXPECT_EQ(prepared->points[1].job->spec, inputs[999].job->spec);
   const auto submitted = store.submit_study("large-base", study, "zip", inputs, false);
   EXPECT_EQ(submitted.points, 1000);
 
@@ -692,7 +692,7 @@ TEST(StudyStorage, ALargeBaseIsStoredOncePerStudy) {
   for (const int i : {0, 1, 517, 999}) {
     const auto job = store.job(points[i].job.id);
     ASSERT_TRUE(job.has_value());
-    EXPECT_EQ(job->spec, inputs[i].job.spec) << "point " << i;
+    EXPECT_EQ(job->spec, inputs[i].job->spec) << "point " << i;
     EXPECT_EQ(job->spec["fracture"]["break_tolerance"], values[i]);
     EXPECT_EQ(job->spec["snapshots"]["steps"].size(), 19000u);
     EXPECT_EQ(ccmpd::sha256_hex(ccmpd::canonical_dump(job->spec)), job->spec_hash) << "point " << i;
@@ -702,7 +702,7 @@ TEST(StudyStorage, ALargeBaseIsStoredOncePerStudy) {
     const auto claim = store.claim("w", 10);
     ASSERT_TRUE(claim.has_value());
     EXPECT_EQ(claim->job_id, points[i].job.id);
-    EXPECT_EQ(claim->spec, inputs[i].job.spec);
+    EXPECT_EQ(claim->spec, inputs[i].job->spec);
     EXPECT_EQ(ccmpd::sha256_hex(ccmpd::canonical_dump(claim->spec)), claim->spec_hash);
   }
 }
@@ -871,7 +871,7 @@ TEST(StudyStorage, APatchThatWouldChangeTheTextIsNotUsed) {
   ASSERT_EQ(rows.size(), 4u);
   for (std::size_t i = 0; i < rows.size(); ++i) {
     const auto job = store.job(rows[i].job.id);
-    EXPECT_EQ(job->spec.dump(), points[i].job.spec.dump()) << i;
+    EXPECT_EQ(job->spec.dump(), points[i].job->spec.dump()) << i;
     EXPECT_EQ(ccmpd::sha256_hex(job->spec.dump()), job->spec_hash) << i;
   }
 }

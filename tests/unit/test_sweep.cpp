@@ -8,6 +8,8 @@
 #include "service/test_support.hpp"
 #include "scenes/run.hpp"
 #include "spec/spec.hpp"
+#include "store/clock.hpp"
+#include "store/store.hpp"
 #include "studies/sweep.hpp"
 
 using namespace ccmpd::server;
@@ -131,7 +133,7 @@ TEST(Sweep, StudyHashDependsOnThePoints) {
   ASSERT_TRUE(pa.ok() && pb.ok() && pc.ok());
   EXPECT_NE(pa->hash, pb->hash);
   EXPECT_EQ(pa->hash, pc->hash);
-  EXPECT_NE(pa->points[0].job.spec_hash, pa->points[1].job.spec_hash);
+  EXPECT_NE(pa->points[0].job->spec_hash, pa->points[1].job->spec_hash);
 }
 
 TEST(PaperStudies, Table2IsCasesAToE) {
@@ -146,7 +148,7 @@ TEST(PaperStudies, Table2IsCasesAToE) {
     c.erase("description");
     auto job = prepare_job(c);
     ASSERT_TRUE(job.ok());
-    EXPECT_EQ(prepared->points[i].job.spec_hash, job->spec_hash) << "case " << cases[i];
+    EXPECT_EQ(prepared->points[i].job->spec_hash, job->spec_hash) << "case " << cases[i];
   }
 }
 
@@ -216,7 +218,7 @@ TEST(SwitchingStudy, SweepsTheSchemeAndItsTargetsInOneZip) {
   auto prepared = prepare_study(study);
   ASSERT_TRUE(prepared.ok()) << format_errors(prepared.errors());
   std::set<std::string> hashes;
-  for (const auto& p : prepared->points) hashes.insert(p.job.spec_hash);
+  for (const auto& p : prepared->points) hashes.insert(p.job->spec_hash);
   EXPECT_EQ(hashes.size(), scheme.size());  // one job per point: no two points are the same spec
 }
 
@@ -228,4 +230,65 @@ TEST(SwitchingStudy, AnInvalidPointNamesItsOwnIndexWhereAValueRepeats) {
   ASSERT_FALSE(prepared.ok());
   EXPECT_TRUE(names(prepared.errors(), "/sweep/~1switching~1e_r_target/2")) << format_errors(prepared.errors());
   EXPECT_FALSE(names(prepared.errors(), "/sweep/~1switching~1e_r_target/0")) << format_errors(prepared.errors());
+}
+
+TEST(Sweep, PointsOfEqualValuesShareOneCheckedJob) {
+  // Five points, two distinct specs: each is checked once and its points share the one job; the
+  // store makes one job per spec (force: one per point, as before).
+  const json study = {{"base", case_e()}, {"mode", "zip"}, {"sweep", {{"/grid/dx", {1.0, 0.5, 1.0, 1.0, 0.5}}}}};
+  auto prepared = prepare_study(study);
+  ASSERT_TRUE(prepared.ok()) << format_errors(prepared.errors());
+  const auto& p = prepared->points;
+  ASSERT_EQ(p.size(), 5u);
+  EXPECT_EQ(p[0].job.get(), p[2].job.get());
+  EXPECT_EQ(p[0].job.get(), p[3].job.get());
+  EXPECT_EQ(p[1].job.get(), p[4].job.get());
+  EXPECT_NE(p[0].job.get(), p[1].job.get());
+  // Each job is the one a single check of that point's spec gives.
+  auto expanded = expand_sweep(study);
+  ASSERT_TRUE(expanded.ok());
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    auto single = prepare_job((*expanded)[i].spec);
+    ASSERT_TRUE(single.ok());
+    EXPECT_EQ(p[i].job->spec_hash, single->spec_hash) << i;
+    EXPECT_EQ(p[i].job->spec, single->spec) << i;
+    EXPECT_EQ(p[i].values, (*expanded)[i].values) << i;
+    EXPECT_EQ(p[i].job->spec["grid"]["dx"], study["sweep"]["/grid/dx"][i]) << i;
+  }
+
+  ccmpd::test::TempDir dir;
+  FakeClock clock;
+  auto store = Store::open(dir / "db.sqlite", clock);
+  ASSERT_TRUE(store.ok());
+  const auto first = (*store)->submit_study(prepared->hash, study, prepared->mode, p, false);
+  EXPECT_EQ(first.points, 5);
+  EXPECT_EQ((*store)->spec_storage().jobs, 2);
+  const auto rows = (*store)->study_points(first.id);
+  ASSERT_EQ(rows.size(), 5u);
+  EXPECT_EQ(rows[0].job.id, rows[2].job.id);
+  EXPECT_EQ(rows[0].job.id, rows[3].job.id);
+  EXPECT_EQ(rows[1].job.id, rows[4].job.id);
+  EXPECT_NE(rows[0].job.id, rows[1].job.id);
+  const auto forced = (*store)->submit_study(prepared->hash, study, prepared->mode, p, true);
+  EXPECT_EQ((*store)->spec_storage().jobs, 2 + 5);
+  std::set<std::int64_t> forced_jobs;
+  for (const auto& row : (*store)->study_points(forced.id)) forced_jobs.insert(row.job.id);
+  EXPECT_EQ(forced_jobs.size(), 5u);
+}
+
+TEST(Sweep, AValueThatCannotBeWrittenIsNamedAtEachOfItsIndices) {
+  // /horizon is a number: nothing can be written below it. Points 0 and 2 have the same value;
+  // each is named at its own index, as expand_sweep names them.
+  const json study = {{"base", case_e()}, {"mode", "zip"}, {"sweep", {{"/horizon/x", {1, 2, 1}}}}};
+  auto prepared = prepare_study(study);
+  ASSERT_FALSE(prepared.ok());
+  auto expanded = expand_sweep(study);
+  ASSERT_FALSE(expanded.ok());
+  std::vector<std::string> pointers, expanded_pointers;
+  for (const auto& e : prepared.errors()) pointers.push_back(e.pointer);
+  for (const auto& e : expanded.errors()) expanded_pointers.push_back(e.pointer);
+  EXPECT_EQ(pointers, (std::vector<std::string>{"/sweep/~1horizon~1x/0", "/sweep/~1horizon~1x/1", "/sweep/~1horizon~1x/2"}))
+      << format_errors(prepared.errors());
+  EXPECT_EQ(pointers, expanded_pointers);
+  EXPECT_NE(prepared.errors()[2].reason.find("cannot write this value into the base spec"), std::string::npos);
 }
