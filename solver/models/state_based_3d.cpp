@@ -291,9 +291,9 @@ void visit_row(const Model& m, std::size_t p, Sink&& sink) {
 }  // namespace
 
 void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row) {
-  row.clear();
-  visit_row(m, p, [&](std::size_t q, const Block& b) { row.push_back({q, b}); });
-  sort_and_merge_blocks(row);
+  BlockRowAccumulator<RowBlock> acc(row);
+  visit_row(m, p, [&](std::size_t q, const Block& b) { acc.add(q, b); });
+  acc.finish();
 }
 
 std::vector<double> reactions_from_laws(const Model& m, const std::vector<double>& u) {
