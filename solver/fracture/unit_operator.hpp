@@ -89,6 +89,10 @@ class UnitOperator {
                                                        SolveCounters& c);
   bool update_rows(const Model& model, SolveCounters& c);  // false: refactorize (rank or new-row budget spent)
   std::vector<std::uint8_t> changed_nodes(const Model& model) const;  // nodes whose rows differ from the last solve's
+  /// K of the model's state from K0_ (the state alive_seen_/kind_seen_ describes): the rows of
+  /// changed_nodes from the laws, the others copied. A 3D break event reaches a few hundred of
+  /// the coarse Brokenshire model's 4,961 nodes; assembling all of them took a fifth of the run.
+  CsrMatrix refreshed_operator(const Model& model, SolveCounters& c) const;
   void finish(const std::vector<double>& x, std::size_t ndofs);
   std::optional<std::vector<Error>> solve_system(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
   /// Rows balanced by weight: a PD row holds many times the non-zeros of a FEM row, and the PD zone
@@ -350,6 +354,64 @@ std::vector<std::uint8_t> UnitOperator<Model, Block>::changed_nodes(const Model&
 }
 
 template <class Model, class Block>
+CsrMatrix UnitOperator<Model, Block>::refreshed_operator(const Model& model, SolveCounters& c) const {
+  const std::size_t n = model.nodes();
+  const std::vector<std::uint8_t> mark = changed_nodes(model);
+  std::vector<std::size_t> changed;
+  for (std::size_t p = 0; p < n; ++p)
+    if (mark[p] != 0) changed.push_back(p);
+  std::vector<std::vector<Block>> fresh(changed.size());
+#pragma omp parallel
+  {
+    std::vector<Block> row;
+#pragma omp for schedule(dynamic, 16)
+    for (long long k = 0; k < static_cast<long long>(changed.size()); ++k) {
+      assemble_row(model, changed[static_cast<std::size_t>(k)], row);
+      fresh[static_cast<std::size_t>(k)] = row;
+    }
+  }
+  c.rows_recomputed += static_cast<long long>(changed.size());
+  const int* outer0 = K0_.outerIndexPtr();
+  const int* inner0 = K0_.innerIndexPtr();
+  const double* val0 = K0_.valuePtr();
+  // Entries per dof row: a node's dim rows share its blocks' columns.
+  std::vector<long long> start(dim * n + 1, 0);
+  for (std::size_t p = 0, k = 0; p < n; ++p) {
+    const bool is_new = k < changed.size() && changed[k] == p;
+    for (std::size_t a = 0; a < dim; ++a) {
+      const std::size_t dof = dim * p + a;
+      start[dof + 1] = start[dof] + (is_new ? static_cast<long long>(dim * fresh[k].size()) : outer0[dof + 1] - outer0[dof]);
+    }
+    if (is_new) ++k;
+  }
+  CsrMatrix K(static_cast<Eigen::Index>(dim * n), static_cast<Eigen::Index>(dim * n));
+  K.resizeNonZeros(static_cast<Eigen::Index>(start[dim * n]));
+  int* outer = K.outerIndexPtr();
+  int* inner = K.innerIndexPtr();
+  double* val = K.valuePtr();
+  for (std::size_t dof = 0; dof <= dim * n; ++dof) outer[dof] = static_cast<int>(start[dof]);
+  for (std::size_t p = 0, k = 0; p < n; ++p) {
+    const bool is_new = k < changed.size() && changed[k] == p;
+    for (std::size_t a = 0; a < dim; ++a) {
+      const std::size_t dof = dim * p + a;
+      long long pos = start[dof];
+      if (is_new) {
+        for (const Block& blk : fresh[k])
+          for (std::size_t b = 0; b < dim; ++b) {
+            inner[pos] = static_cast<int>(dim * blk.q + b);
+            val[pos++] = blk.b[dim * a + b];
+          }
+      } else {
+        std::copy(inner0 + outer0[dof], inner0 + outer0[dof + 1], inner + pos);
+        std::copy(val0 + outer0[dof], val0 + outer0[dof + 1], val + pos);
+      }
+    }
+    if (is_new) ++k;
+  }
+  return K;
+}
+
+template <class Model, class Block>
 bool UnitOperator<Model, Block>::update_rows(const Model& model, SolveCounters& c) {
   const std::size_t n = model.nodes();
   const std::vector<std::uint8_t> mark = changed_nodes(model);
@@ -411,11 +473,21 @@ template <class Model, class Block>
 std::optional<std::vector<Error>> UnitOperator<Model, Block>::assemble_and_solve(const Model& model, const std::vector<DofConstraint>& bc,
                                                                                  double fraction, SolveCounters& c) {
   const std::size_t ndofs = dim * model.nodes();
+  // K0_ is K of the last solve's state where no row patch is kept on it (gmres, refactorize): only
+  // the rows a change reaches are computed again. (A Woodbury update leaves K0_ the base of its
+  // rows, which the patch, partly rewritten by a failed update, no longer describes.)
+  const bool refresh = P_.update != UpdateMode::woodbury && patch_.empty() && K0_.rows() == static_cast<Eigen::Index>(ndofs) &&
+                       alive_seen_.size() == model.alive.size() && kind_seen_.size() == model.kind.size();
   upd_.reset();
   patch_.clear();
   auto t = Clock::now();
-  K0_ = assemble(model);
-  c.assemble_s += seconds_since(t);
+  if (refresh) {
+    K0_ = refreshed_operator(model, c);  // the same K as assemble(): each row from the same law and state
+    c.rows_s += seconds_since(t);
+  } else {
+    K0_ = assemble(model);
+    c.assemble_s += seconds_since(t);
+  }
   t = Clock::now();
   auto sys = reduce(K0_, bc);
   if (!sys) return sys.errors();
