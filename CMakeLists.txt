@@ -47,6 +47,19 @@ if(NOT CCMPD_GIT_SHA)
   set(CCMPD_GIT_SHA "unknown")
 endif()
 set(CCMPD_CODE_VERSION "${PROJECT_VERSION}+${CCMPD_GIT_SHA}")
+# A commit or a checkout moves HEAD: configure again, so that a build never stamps its results with
+# an older commit (it did: results of an incremental build named the commit of its last configure).
+execute_process(COMMAND git rev-parse --absolute-git-dir
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CCMPD_GIT_DIR
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+execute_process(COMMAND git symbolic-ref -q HEAD
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CCMPD_GIT_REF
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+foreach(ccmpd_git_file "HEAD" "${CCMPD_GIT_REF}")
+  if(CCMPD_GIT_DIR AND ccmpd_git_file AND EXISTS "${CCMPD_GIT_DIR}/${ccmpd_git_file}")
+    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${CCMPD_GIT_DIR}/${ccmpd_git_file}")
+  endif()
+endforeach()
 
 # The JSON Schema is embedded so that the binary validates specs wherever it runs.
 file(READ ${CMAKE_SOURCE_DIR}/schemas/spec.schema.json CCMPD_SPEC_SCHEMA_TEXT)

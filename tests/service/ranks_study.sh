@@ -7,7 +7,7 @@ set -euo pipefail
 ccmpd="$1"; src="$2"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 if [ "$(id -u)" -eq 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
-cores=$(nproc)
+cores=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)  # the machine's cores, as the server counts them (nproc alone honours OMP_NUM_THREADS)
 python3 - "$src/tests/specs/brokenshire_tiny.json" "$tmp" "$cores" <<'PY'
 import json, sys
 base, tmp, cores = json.load(open(sys.argv[1])), sys.argv[2], int(sys.argv[3])

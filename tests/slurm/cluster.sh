@@ -27,7 +27,9 @@ slurm_cluster_start() {
   chmod 700 "$d/munge"
   local user cpus mem host
   user="$(id -un)"
-  cpus="$(nproc)"
+  # The machine's cores: nproc alone honours OMP_NUM_THREADS, and with OMP_NUM_THREADS=1 the node
+  # had one CPU and the 2-rank job of run.sh waited (PartitionConfig) until the test timed out.
+  cpus="$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)"
   mem="$(awk '/MemTotal/ {printf "%d", $2/1024*0.8}' /proc/meminfo)"
   host="localhost"
   # munge: its own key, socket and pid in DIR (no system daemon is touched).
