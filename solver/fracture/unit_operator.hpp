@@ -14,6 +14,7 @@
 // neighbour(p, s), and found by argument-dependent lookup assemble(m) and assemble_row(m, p, blocks).
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <optional>
@@ -28,6 +29,72 @@
 #include "linalg/woodbury.hpp"
 
 namespace ccmpd::fracture {
+
+/// The rows of nodes [p0, p1) of K for a new bond state or typing, from the same rows of the last
+/// one (CSR with ascending columns; row i is dof dim * p0 + i, ptr0[0] may be any offset): the rows
+/// of the nodes `mark` names are computed again from the laws (assemble_row, in parallel), the
+/// others copied. One algorithm for both backends: the direct one refreshes its whole K0, the
+/// distributed one each rank's owned rows. A 3D break event reaches a few hundred of the coarse
+/// Brokenshire model's 4,961 nodes; assembling all of them took a fifth of the run.
+template <class Model, class Block>
+class RefreshedRows {
+ public:
+  static constexpr std::size_t dim = Model::dim;
+
+  RefreshedRows(const Model& m, const std::vector<std::uint8_t>& mark, std::size_t p0, std::size_t p1, const int* ptr0)
+      : p0_(p0), p1_(p1), ptr0_(ptr0) {
+    for (std::size_t p = p0; p < p1; ++p)
+      if (mark[p] != 0) changed_.push_back(p);
+    fresh_.resize(changed_.size());
+#pragma omp parallel for schedule(dynamic, 16)
+    for (long long k = 0; k < static_cast<long long>(changed_.size()); ++k)
+      assemble_row(m, changed_[static_cast<std::size_t>(k)], fresh_[static_cast<std::size_t>(k)]);
+    // Entries per row: a node's dim rows share its blocks' columns.
+    start_.assign(dim * (p1 - p0) + 1, 0);
+    for (std::size_t p = p0, k = 0; p < p1; ++p) {
+      const bool is_new = k < changed_.size() && changed_[k] == p;
+      for (std::size_t a = 0; a < dim; ++a) {
+        const std::size_t i = dim * (p - p0) + a;
+        start_[i + 1] = start_[i] + (is_new ? static_cast<long long>(dim * fresh_[k].size()) : ptr0[i + 1] - ptr0[i]);
+      }
+      if (is_new) ++k;
+    }
+  }
+
+  std::size_t rows_recomputed() const { return changed_.size(); }
+  long long nonzeros() const { return start_.back(); }
+
+  /// Writes the new rows: ptr (rows + 1 offsets from 0), cols and vals (nonzeros() each), from the
+  /// last rows' cols0 and vals0 (indexed by ptr0).
+  void write(const int* cols0, const double* vals0, int* ptr, int* cols, double* vals) const {
+    for (std::size_t i = 0; i < start_.size(); ++i) ptr[i] = static_cast<int>(start_[i]);
+    for (std::size_t p = p0_, k = 0; p < p1_; ++p) {
+      const bool is_new = k < changed_.size() && changed_[k] == p;
+      for (std::size_t a = 0; a < dim; ++a) {
+        const std::size_t i = dim * (p - p0_) + a;
+        long long pos = start_[i];
+        if (is_new) {
+          for (const Block& blk : fresh_[k])
+            for (std::size_t b = 0; b < dim; ++b) {
+              cols[pos] = static_cast<int>(dim * blk.q + b);
+              vals[pos++] = blk.b[dim * a + b];
+            }
+        } else {
+          std::copy(cols0 + ptr0_[i], cols0 + ptr0_[i + 1], cols + pos);
+          std::copy(vals0 + ptr0_[i], vals0 + ptr0_[i + 1], vals + pos);
+        }
+      }
+      if (is_new) ++k;
+    }
+  }
+
+ private:
+  std::size_t p0_, p1_;
+  const int* ptr0_;
+  std::vector<std::size_t> changed_;
+  std::vector<std::vector<Block>> fresh_;
+  std::vector<long long> start_;
+};
 
 template <class Model, class Block>
 class UnitOperator {
@@ -89,9 +156,8 @@ class UnitOperator {
                                                        SolveCounters& c);
   bool update_rows(const Model& model, SolveCounters& c);  // false: refactorize (rank or new-row budget spent)
   std::vector<std::uint8_t> changed_nodes(const Model& model) const;  // nodes whose rows differ from the last solve's
-  /// K of the model's state from K0_ (the state alive_seen_/kind_seen_ describes): the rows of
-  /// changed_nodes from the laws, the others copied. A 3D break event reaches a few hundred of
-  /// the coarse Brokenshire model's 4,961 nodes; assembling all of them took a fifth of the run.
+  /// K of the model's state from K0_ (the state alive_seen_/kind_seen_ describes): RefreshedRows
+  /// over all nodes.
   CsrMatrix refreshed_operator(const Model& model, SolveCounters& c) const;
   void finish(const std::vector<double>& x, std::size_t ndofs);
   std::optional<std::vector<Error>> solve_system(const Model& model, const std::vector<DofConstraint>& bc, double fraction, SolveCounters& c);
@@ -163,35 +229,14 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   auto t = Clock::now();
   if (rows_.rows() == dim * (p1 - p0) && rows_.first_dof == dim * p0 && alive_seen_.size() == model.alive.size()) {
     // Only the rows a change reaches are computed again from the laws; the others are copied.
-    const std::vector<std::uint8_t> mark = changed_nodes(model);
+    const RefreshedRows<Model, Block> refreshed(model, changed_nodes(model), p0, p1, rows_.ptr.data());
     OwnedRows fresh;
     fresh.first_dof = rows_.first_dof;
-    fresh.ptr.assign(1, 0);
-    fresh.cols.reserve(rows_.cols.size());
-    fresh.vals.reserve(rows_.vals.size());
-    std::vector<Block> blocks;
-    for (std::size_t p = p0; p < p1; ++p) {
-      const std::size_t r0 = dim * (p - p0);
-      if (mark[p] == 0) {
-        for (std::size_t a = 0; a < dim; ++a) {
-          const auto b = static_cast<std::size_t>(rows_.ptr[r0 + a]), e = static_cast<std::size_t>(rows_.ptr[r0 + a + 1]);
-          fresh.cols.insert(fresh.cols.end(), rows_.cols.begin() + static_cast<long>(b), rows_.cols.begin() + static_cast<long>(e));
-          fresh.vals.insert(fresh.vals.end(), rows_.vals.begin() + static_cast<long>(b), rows_.vals.begin() + static_cast<long>(e));
-          fresh.ptr.push_back(static_cast<int>(fresh.cols.size()));
-        }
-        continue;
-      }
-      ++c.rows_recomputed;
-      assemble_row(model, p, blocks);
-      for (std::size_t a = 0; a < dim; ++a) {
-        for (const Block& blk : blocks)
-          for (std::size_t bb = 0; bb < dim; ++bb) {
-            fresh.cols.push_back(static_cast<int>(dim * blk.q + bb));
-            fresh.vals.push_back(blk.b[dim * a + bb]);
-          }
-        fresh.ptr.push_back(static_cast<int>(fresh.cols.size()));
-      }
-    }
+    fresh.ptr.resize(rows_.ptr.size());
+    fresh.cols.resize(static_cast<std::size_t>(refreshed.nonzeros()));
+    fresh.vals.resize(static_cast<std::size_t>(refreshed.nonzeros()));
+    refreshed.write(rows_.cols.data(), rows_.vals.data(), fresh.ptr.data(), fresh.cols.data(), fresh.vals.data());
+    c.rows_recomputed += static_cast<long long>(refreshed.rows_recomputed());
     rows_ = std::move(fresh);
     c.rows_s += seconds_since(t);
   } else {
@@ -356,58 +401,11 @@ std::vector<std::uint8_t> UnitOperator<Model, Block>::changed_nodes(const Model&
 template <class Model, class Block>
 CsrMatrix UnitOperator<Model, Block>::refreshed_operator(const Model& model, SolveCounters& c) const {
   const std::size_t n = model.nodes();
-  const std::vector<std::uint8_t> mark = changed_nodes(model);
-  std::vector<std::size_t> changed;
-  for (std::size_t p = 0; p < n; ++p)
-    if (mark[p] != 0) changed.push_back(p);
-  std::vector<std::vector<Block>> fresh(changed.size());
-#pragma omp parallel
-  {
-    std::vector<Block> row;
-#pragma omp for schedule(dynamic, 16)
-    for (long long k = 0; k < static_cast<long long>(changed.size()); ++k) {
-      assemble_row(model, changed[static_cast<std::size_t>(k)], row);
-      fresh[static_cast<std::size_t>(k)] = row;
-    }
-  }
-  c.rows_recomputed += static_cast<long long>(changed.size());
-  const int* outer0 = K0_.outerIndexPtr();
-  const int* inner0 = K0_.innerIndexPtr();
-  const double* val0 = K0_.valuePtr();
-  // Entries per dof row: a node's dim rows share its blocks' columns.
-  std::vector<long long> start(dim * n + 1, 0);
-  for (std::size_t p = 0, k = 0; p < n; ++p) {
-    const bool is_new = k < changed.size() && changed[k] == p;
-    for (std::size_t a = 0; a < dim; ++a) {
-      const std::size_t dof = dim * p + a;
-      start[dof + 1] = start[dof] + (is_new ? static_cast<long long>(dim * fresh[k].size()) : outer0[dof + 1] - outer0[dof]);
-    }
-    if (is_new) ++k;
-  }
+  const RefreshedRows<Model, Block> refreshed(model, changed_nodes(model), 0, n, K0_.outerIndexPtr());
+  c.rows_recomputed += static_cast<long long>(refreshed.rows_recomputed());
   CsrMatrix K(static_cast<Eigen::Index>(dim * n), static_cast<Eigen::Index>(dim * n));
-  K.resizeNonZeros(static_cast<Eigen::Index>(start[dim * n]));
-  int* outer = K.outerIndexPtr();
-  int* inner = K.innerIndexPtr();
-  double* val = K.valuePtr();
-  for (std::size_t dof = 0; dof <= dim * n; ++dof) outer[dof] = static_cast<int>(start[dof]);
-  for (std::size_t p = 0, k = 0; p < n; ++p) {
-    const bool is_new = k < changed.size() && changed[k] == p;
-    for (std::size_t a = 0; a < dim; ++a) {
-      const std::size_t dof = dim * p + a;
-      long long pos = start[dof];
-      if (is_new) {
-        for (const Block& blk : fresh[k])
-          for (std::size_t b = 0; b < dim; ++b) {
-            inner[pos] = static_cast<int>(dim * blk.q + b);
-            val[pos++] = blk.b[dim * a + b];
-          }
-      } else {
-        std::copy(inner0 + outer0[dof], inner0 + outer0[dof + 1], inner + pos);
-        std::copy(val0 + outer0[dof], val0 + outer0[dof + 1], val + pos);
-      }
-    }
-    if (is_new) ++k;
-  }
+  K.resizeNonZeros(static_cast<Eigen::Index>(refreshed.nonzeros()));
+  refreshed.write(K0_.innerIndexPtr(), K0_.valuePtr(), K.outerIndexPtr(), K.innerIndexPtr(), K.valuePtr());
   return K;
 }
 
