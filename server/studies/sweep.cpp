@@ -186,14 +186,18 @@ std::vector<std::size_t> point_index(const SweepPlan& plan, std::size_t p) {
   return index;
 }
 
-/// The swept values {pointer: value} and their indices {pointer: index} of a point.
-void point_values(const SweepPlan& plan, const std::vector<std::size_t>& index, json& values, json& indices) {
-  values = json::object();
-  indices = json::object();
-  for (std::size_t k = 0; k < plan.keys.size(); ++k) {
-    values[plan.keys[k]] = (*plan.lists[k])[index[k]];
-    indices[plan.keys[k]] = index[k];
-  }
+/// The swept values {pointer: value} of a point.
+json point_values(const SweepPlan& plan, const std::vector<std::size_t>& index) {
+  json values = json::object();
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) values[plan.keys[k]] = (*plan.lists[k])[index[k]];
+  return values;
+}
+
+/// The indices {pointer: index in the sweep's list} of a point's values.
+json point_indices(const SweepPlan& plan, const std::vector<std::size_t>& index) {
+  json indices = json::object();
+  for (std::size_t k = 0; k < plan.keys.size(); ++k) indices[plan.keys[k]] = index[k];
+  return indices;
 }
 
 /// The point's spec: base with each swept value written at its pointer; the values that cannot be
@@ -220,7 +224,8 @@ Outcome<std::vector<SweepPoint>> expand_sweep(const json& study, std::size_t max
   for (std::size_t p = 0; p < plan->count; ++p) {
     SweepPoint point;
     const auto index = point_index(*plan, p);
-    point_values(*plan, index, point.values, point.indices);
+    point.values = point_values(*plan, index);
+    point.indices = point_indices(*plan, index);
     point.spec = point_spec(study["base"], *plan, index, errors);
     points.push_back(std::move(point));
   }
@@ -295,9 +300,8 @@ Outcome<PreparedStudy> prepare_study(const json& study, std::size_t max_points) 
   std::vector<std::size_t> first(n), slot(n), distinct;
   {
     std::unordered_map<std::string, std::size_t> seen_values;
-    json indices;
     for (std::size_t i = 0; i < n; ++i) {
-      point_values(*plan, point_index(*plan, i), values[i], indices);
+      values[i] = point_values(*plan, point_index(*plan, i));
       values_text[i] = values[i].dump();
       const auto [at, added] = seen_values.emplace(values_text[i], i);
       first[i] = at->second;
