@@ -3,7 +3,7 @@
 // requests, p50/p99/max latency and the requests that timed out (no answer within 2 s).
 //
 //   ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads N] [--accept-threads N]
-//                            [--workers 1] [--job-nice 10] [--idle] [--refine 20000]
+//                            [--workers 1] [--job-nice 10] [--idle] [--refine 20000] [--poll PATH]
 //
 // The server is started as a child on a temporary data directory (--workers jobs at once, each
 // table 3 point on a finer grid, so that the study is running throughout).
@@ -88,12 +88,13 @@ int main(int argc, char** argv) {
   double seconds = 10;
   double refine = 20000;  // --refine: dx = 1/refine (20000: about 0.25 s a job)
   bool idle = false;
+  std::string poll_path;  // --poll: another path to poll (default: the study's first page)
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
       std::printf("usage: ccmpd_bench_service_load [CCMPD_BINARY] [--pollers 50] [--seconds 10] [--http-threads 64]\n"
                   "         [--accept-threads N (passed as --http-accept-threads; default: the server's)]\n"
-                  "         [--workers 1] [--job-nice 10] [--idle] [--refine 20000]\n");
+                  "         [--workers 1] [--job-nice 10] [--idle] [--refine 20000] [--poll PATH (default: the study's first page)]\n");
       return 0;
     }
     if (i == 1 && a[0] != '-') continue;  // the binary
@@ -109,6 +110,7 @@ int main(int argc, char** argv) {
     else if (a == "--workers") workers = std::atoi(argv[++i]);
     else if (a == "--job-nice") job_nice = std::atoi(argv[++i]);
     else if (a == "--refine") refine = std::atof(argv[++i]);
+    else if (a == "--poll") poll_path = argv[++i];
     else {
       std::fprintf(stderr, "ccmpd_bench_service_load: unknown option %s (see --help)\n", a.c_str());
       return 2;
@@ -163,14 +165,15 @@ int main(int argc, char** argv) {
     return 1;
   }
   // Pollers read the first page of the study (its counts are always whole), as the dashboard does.
-  const std::string path = r->get_header_value("Location") + "?limit=20";
+  const std::string study_page = r->get_header_value("Location") + "?limit=20";
+  const std::string path = poll_path.empty() ? study_page : poll_path;
   std::this_thread::sleep_for(std::chrono::seconds(1));
   std::printf("server: --http-threads %d, --http-accept-threads %s, %d worker(s) at --job-nice %d running %s; %d pollers, %.0f s each, 10 GETs/s per poller, 2 s time-out\n",
               threads, accept_threads > 0 ? std::to_string(accept_threads).c_str() : "(default)", workers, job_nice, path.c_str(), pollers, seconds);
   std::printf("%-22s %9s %9s %9s %9s %9s %7s\n", "connections", "requests", "p50 ms", "p99 ms", "max ms", "timeouts", "errors");
   for (const bool keep_alive : {true, false}) {
     const Figures f = poll(port, path, pollers, seconds, keep_alive);
-    auto now = c.Get(path.c_str());
+    auto now = c.Get(study_page.c_str());
     const std::string counts = now && now->status == 200 ? json::parse(now->body)["counts"].dump() : std::string("?");
     std::printf("%-22s %9zu %9.2f %9.2f %9.2f %9zu %7zu   study afterwards: %s\n", keep_alive ? "keep-alive" : "new per request",
                 f.requests, f.p50_ms, f.p99_ms, f.max_ms, f.timeouts, f.errors, counts.c_str());

@@ -51,6 +51,7 @@ set_tests_properties(cli_result_readers PROPERTIES SKIP_RETURN_CODE 77)
 add_executable(ccmpd_service_tests
   unit/test_store.cpp
   unit/test_answer_cache.cpp
+  unit/test_connection_pool.cpp
   unit/test_sweep.cpp
   unit/test_report.cpp
   unit/test_trade_off.cpp

@@ -20,6 +20,7 @@
 
 #include "http/answer_cache.hpp"
 #include "http/compare_routes.hpp"
+#include "http/connection_pool.hpp"
 #include "http/field_routes.hpp"
 #include "jobs/attempt.hpp"
 #include "studies/crack_figures.hpp"
@@ -237,19 +238,20 @@ struct HttpService::Impl {
   httplib::Server server;
   AllowedMethods allowed{openapi_text()};
   int listen_fd = -1;  // the listening socket, seen by the socket-options callback before bind
-  std::mutex probe_mutex;
+  std::mutex probe_mutex;         // held by the one request that probes
+  std::mutex probe_result_mutex;  // guards probed, last_probe, last_failure
   bool probed = false;
   std::chrono::steady_clock::time_point last_probe;
   std::string last_failure;
   int port = -1;
   AnswerCache answers;
-  std::unique_ptr<httplib::ThreadPool> pool;  // the connection threads, shared by every accepting loop
+  std::unique_ptr<ConnectionPool> pool;  // the connection threads, shared by every accepting loop
 
   /// What each accepting loop gets as its task queue: the shared pool, which outlives the loops
   /// (listen() shuts it down once all of them have ended).
   struct SharedQueue : httplib::TaskQueue {
-    httplib::ThreadPool& pool;
-    explicit SharedQueue(httplib::ThreadPool& p) : pool(p) {}
+    ConnectionPool& pool;
+    explicit SharedQueue(ConnectionPool& p) : pool(p) {}
     void enqueue(std::function<void()> fn) override { pool.enqueue(std::move(fn)); }
     void shutdown() override {}
   };
@@ -417,16 +419,33 @@ struct HttpService::Impl {
 
   /// Whether the store and the data directory take writes ("" when they do), probed at most every
   /// health_probe_s seconds: a health poller must not become a write load.
+  /// One request probes; the others meanwhile answer from the last probe (a probe's commit waits
+  /// for its fsync, behind whatever the job children are writing) rather than queue behind it.
   std::string write_failure() {
-    std::lock_guard lock(probe_mutex);
+    const auto period = std::chrono::duration<double>(config.health_probe_s);
+    {
+      std::lock_guard lock(probe_result_mutex);
+      if (probed && std::chrono::steady_clock::now() - last_probe < period) return last_failure;
+    }
+    std::unique_lock probing(probe_mutex, std::try_to_lock);
+    if (!probing) {
+      std::unique_lock lock(probe_result_mutex);
+      if (probed) return last_failure;
+      lock.unlock();
+      probing.lock();  // the first probe: nothing to answer from yet
+    }
     const auto now = std::chrono::steady_clock::now();
-    if (probed && now - last_probe < std::chrono::duration<double>(config.health_probe_s)) return last_failure;
+    {
+      std::lock_guard lock(probe_result_mutex);
+      if (probed && now - last_probe < period) return last_failure;  // probed while this one waited
+    }
     std::string why = store.write_probe();
     if (why.empty() && !config.db_path.empty()) {
       const auto slash = config.db_path.rfind('/');
       const std::string dir = slash == std::string::npos ? "." : config.db_path.substr(0, slash);
       if (auto file = write_probe(dir + "/.health-probe"); !file.empty()) why = "the data directory cannot be written: " + file;
     }
+    std::lock_guard lock(probe_result_mutex);
     probed = true;
     last_probe = now;
     last_failure = why;
@@ -754,11 +773,11 @@ int HttpService::bind() {
 
 bool HttpService::listen() {
   auto& impl = *impl_;
-  impl.pool = std::make_unique<httplib::ThreadPool>(static_cast<std::size_t>(std::max(1, impl.config.threads)));
+  impl.pool = std::make_unique<ConnectionPool>(static_cast<std::size_t>(std::max(1, impl.config.threads)));
   // More than one thread accepts: a new connection waits for an accepting thread, and a single one
-  // that is not scheduled (on the 2-vCPU VM of docs/benchmarks.md a vCPU stalls for up to ~100 ms
-  // while job children compute) held every connection queued behind it. The kernel hands each
-  // connection to the next acceptor waiting in accept().
+  // that is not scheduled held every connection queued behind it. The kernel hands each connection
+  // to the next acceptor waiting in accept(). (The 100 ms stalls first put down to the scheduler
+  // were the accepting thread waiting inside pthread_cond_signal: see connection_pool.hpp.)
   const int loops = std::max(1, impl.config.accept_threads);
   std::vector<char> ended_ok(static_cast<std::size_t>(loops), 0);
   std::vector<std::thread> others;

@@ -375,9 +375,11 @@ void Store::migrate() {
 std::optional<std::uint64_t> Store::data_version() { return readers_->data_version(); }
 
 bool Store::healthy() {
-  std::lock_guard lock(mutex_);
+  // A read connection: the writer's lock is held through every commit's fsync, which waits behind
+  // the job children's result files (~100 ms a commit under the load benchmark).
+  const auto reader = readers_->lend();
   try {
-    Stmt s(db_, "SELECT count(*) FROM meta");
+    Stmt s(reader.db(), "SELECT count(*) FROM meta");
     return s.step();
   } catch (const std::exception&) {
     return false;
