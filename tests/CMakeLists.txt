@@ -46,7 +46,7 @@ add_test(NAME cli_bad_specs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_spe
 add_test(NAME cli_result_readers COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/result_readers.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
 set_tests_properties(cli_result_readers PROPERTIES SKIP_RETURN_CODE 77)
 
-# Study service: unit tests of the store, sweeps, reports, workers, launcher and HDF5
+# Study service: unit tests of the store, sweeps, reports, workers, launcher, connection pool and HDF5
 # files; HTTP integration tests on an ephemeral 127.0.0.1 port; the durability and README scripts.
 add_executable(ccmpd_service_tests
   unit/test_store.cpp

@@ -1,10 +1,11 @@
 #pragma once
 // The threads that serve the HTTP connections, shared by every accepting loop. Not
 // httplib::ThreadPool: its enqueue signals a std::condition_variable, and glibc 2.36's
-// pthread_cond_signal may wait in __condvar_quiesce_and_switch_g1 until every idle thread of the
-// pool that it woke has run once. With 64 idle threads on the 2 busy vCPUs of docs/benchmarks.md
-// the accepting thread stalled there for 70-140 ms (perf sched, sched_switch call chains), and
-// every new connection behind it. A counting semaphore's release never waits and wakes one thread.
+// pthread_cond_signal, when it switches waiter groups (__condvar_quiesce_and_switch_g1), wakes the
+// old group of idle threads and waits until each has run. With 64 idle threads on the 2 busy vCPUs
+// of docs/benchmarks.md the accepting thread slept there up to 59 ms and was preempted by the woken
+// threads for up to 199 ms (perf sched_switch call chains, bench/accept_waits.py), and every new
+// connection waited behind it. A counting semaphore's release never waits and wakes one thread.
 #include <cstddef>
 #include <deque>
 #include <functional>
