@@ -20,6 +20,8 @@ add_executable(ccmpd_bench_study_scale bench_study_scale.cpp)
 target_link_libraries(ccmpd_bench_study_scale PRIVATE ccmpd_studies PkgConfig::HTTPLIB)
 target_compile_definitions(ccmpd_bench_study_scale PRIVATE CCMPD_SOURCE_DIR="${CMAKE_SOURCE_DIR}" CCMPD_BINARY="$<TARGET_FILE:ccmpd>")
 add_dependencies(ccmpd_bench_study_scale ccmpd)
+# The memory bandwidth the cores share: the ceiling of a bandwidth-bound solve's strong scaling (docs/benchmarks.md).
+add_executable(ccmpd_bench_memory_bandwidth bench_memory_bandwidth.cpp)
 # The scipy reference of bench/plate2d_out.sh is the same operator (skipped, 77, without scipy).
 if(CCMPD_TESTS)
   add_test(NAME scipy_reference_plate2d COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scipy_reference_check.sh $<TARGET_FILE:ccmpd> ${CMAKE_SOURCE_DIR})
