@@ -1,5 +1,6 @@
 #include "jobs/attempt.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <csignal>
@@ -89,6 +90,12 @@ bool transient_io_error(const std::string& reason) {
   for (int err : {ENOSPC, EIO, EDQUOT})
     if (reason.find(std::strerror(err)) != std::string::npos) return true;
   return false;
+}
+
+std::vector<std::string> job_environment(int threads_per_job, const char* server_tunables) {
+  std::vector<std::string> env{"OMP_NUM_THREADS=" + std::to_string(std::max(1, threads_per_job))};
+  if (server_tunables == nullptr) env.emplace_back("GLIBC_TUNABLES=glibc.malloc.hugetlb=1");
+  return env;
 }
 
 std::string describe_failure(const ChildResult& r, const Limits& limits) {

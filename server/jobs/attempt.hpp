@@ -29,6 +29,14 @@ json summarise_result(const json& result);
 /// non-finite values are skipped. Null when no record has such an object.
 json scheme_e_r(const json& history);
 
+/// What a job child gets on top of the server's environment: OMP_NUM_THREADS = threads_per_job,
+/// and transparent huge pages for its heap (GLIBC_TUNABLES=glibc.malloc.hugetlb=1: glibc asks for
+/// THP with madvise) unless the server's environment sets GLIBC_TUNABLES itself (then the child
+/// inherits that one; an empty value turns THP off). Why: the full Brokenshire model's runs spend
+/// seconds in page faults on this VM; with THP its 8-event PETSc run took 92-97 s against 108-119
+/// s, with the same peak memory (docs/benchmarks.md).
+std::vector<std::string> job_environment(int threads_per_job, const char* server_tunables);
+
 /// Why a child run failed, as stored in the job's error: could not start, a limit, a signal, or its
 /// exit status read with exit_code(ErrorKind) ("invalid spec: ...", "refused (resources): ...",
 /// "run failed (exit 1): ..."), followed by its last stderr lines (progress lines left out). A signal

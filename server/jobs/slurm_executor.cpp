@@ -444,7 +444,7 @@ int run_slurm_task(const std::string& manifest_path, int index, const std::strin
     // The ranks of one engine run as a job step of this task's allocation (--ntasks of the chunk).
     run.launch.argv.insert(run.launch.argv.begin(), {find_executable(manifest.value("srun", std::string("srun"))), "--ntasks=" + std::to_string(ranks),
                                                      "--mpi=" + manifest.value("mpi_type", std::string("pmix"))});
-  run.launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, manifest.value("threads_per_job", 1)))};
+  run.launch.env = job_environment(manifest.value("threads_per_job", 1), std::getenv("GLIBC_TUNABLES"));
   run.launch.limits.wall_s = wall;
   QuietWatcher watcher;
   // The same attempt path as the local workers: the engine's result.h5 gets the attempt's

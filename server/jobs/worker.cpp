@@ -1,5 +1,7 @@
 #include "jobs/worker.hpp"
 
+#include <cstdlib>
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -118,7 +120,7 @@ ExecOutcome JobExecutor::execute(const Claim& claim, const std::atomic<bool>& st
   attempt.attempt = claim.attempt;
   attempt.out_dir = dir + "/out";
   attempt.launch.argv = engine_command(config_.engine, spec_path, attempt.out_dir, ranks, config_.mpi);
-  attempt.launch.env = {"OMP_NUM_THREADS=" + std::to_string(std::max(1, config_.threads_per_job))};
+  attempt.launch.env = job_environment(config_.threads_per_job, std::getenv("GLIBC_TUNABLES"));
   attempt.launch.limits = config_.limits;
   attempt.launch.nice = config_.job_nice;
   LeaseWatcher watcher(store_, claim, config_, stopping);

@@ -2,6 +2,8 @@
 // failure, cancel and lost lease.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+
 #include <csignal>
 #include <filesystem>
 #include <fstream>
@@ -156,6 +158,27 @@ TEST_F(WorkerTest, SuccessStoresSummaryFileAndHistory) {
   EXPECT_EQ(launcher.launched[0].argv[0], "/path/to/ccmpd");
   EXPECT_DOUBLE_EQ(launcher.launched[0].limits.wall_s, 5.0);
   EXPECT_FALSE(std::filesystem::exists(dir / "work/j1.a1"));  // scratch removed
+}
+
+TEST(JobEnvironment, ChildrenGetTheirThreadsAndHugePagesUnlessTheServerSetsItsOwnTunables) {
+  using V = std::vector<std::string>;
+  EXPECT_EQ(job_environment(3, nullptr), (V{"OMP_NUM_THREADS=3", "GLIBC_TUNABLES=glibc.malloc.hugetlb=1"}));
+  EXPECT_EQ(job_environment(0, nullptr), (V{"OMP_NUM_THREADS=1", "GLIBC_TUNABLES=glibc.malloc.hugetlb=1"}));
+  // The server's own GLIBC_TUNABLES reaches the child through the inherited environment.
+  EXPECT_EQ(job_environment(2, "glibc.malloc.arena_max=2"), (V{"OMP_NUM_THREADS=2"}));
+  EXPECT_EQ(job_environment(2, ""), (V{"OMP_NUM_THREADS=2"}));  // set and empty: THP off
+}
+
+TEST_F(WorkerTest, TheChildIsStartedWithTheJobEnvironment) {
+  config.threads_per_job = 2;
+  launcher.behaviour = [](const LaunchSpec&, ChildWatcher&) { return exited(0, kResult); };
+  const char* server = std::getenv("GLIBC_TUNABLES");
+  const std::string saved = server ? server : "";
+  ::unsetenv("GLIBC_TUNABLES");
+  EXPECT_EQ(run_one(), ExecOutcome::succeeded);
+  if (server) ::setenv("GLIBC_TUNABLES", saved.c_str(), 1);
+  ASSERT_EQ(launcher.launched.size(), 1u);
+  EXPECT_EQ(launcher.launched[0].env, job_environment(2, nullptr));
 }
 
 TEST_F(WorkerTest, ProgressReachesTheStoreWhileRunning) {
