@@ -351,6 +351,8 @@ class PetscSolver final : public SystemSolver {
             {"woodbury_solves", woodbury_solves_},
             {"woodbury_refused", woodbury_refused_},
             {"woodbury_rank_cap", woodbury_rank_cap_},
+            {"updates_in_place", updates_in_place_},
+            {"rows_updated_in_place", rows_updated_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -388,13 +390,15 @@ class PetscSolver final : public SystemSolver {
   std::unique_ptr<PetscFactoredBase> base_;
   std::unique_ptr<WoodburyRowUpdate> upd_;
   int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
+  long long updates_in_place_ = 0, rows_updated_ = 0;  // changes of K written into the kept A
 
   /// Frees what is sized by the row layout: the KSP (and its preconditioner), the vectors and the
-  /// gather scatter (the matrix is built anew at every solve).
+  /// gather scatter, and the matrix.
   void release_layout() {
     upd_.reset();
     base_.reset();  // before the KSP: it applies the KSP's preconditioner
     if (ksp_) KSPDestroy(&ksp_);
+    if (A_) MatDestroy(&A_);
     for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
     if (to_all_) VecScatterDestroy(&to_all_);
   }
@@ -405,10 +409,12 @@ class PetscSolver final : public SystemSolver {
   void build_system(const OwnedRows& K, const std::vector<double>& value_of_dof, const std::vector<double>& coords,
                     const std::vector<double>& u) {
     const std::size_t n = K.rows(), N = value_of_dof.size();
+    const bool same_layout = first_dof_ == K.first_dof && rows_.ptr.size() == n + 1;
     first_dof_ = K.first_dof;
-    std::vector<PetscInt>& ptr = rows_.ptr;
-    std::vector<PetscInt>& cols = rows_.cols;
-    std::vector<PetscScalar>& vals = rows_.vals;
+    SystemRows next;
+    std::vector<PetscInt>& ptr = next.ptr;
+    std::vector<PetscInt>& cols = next.cols;
+    std::vector<PetscScalar>& vals = next.vals;
     ptr.assign(n + 1, 0);
     cols.clear();
     vals.clear();
@@ -444,14 +450,55 @@ class PetscSolver final : public SystemSolver {
       }
       ptr[i + 1] = static_cast<PetscInt>(cols.size());
     }
+    // A change of K (a break) whose rows keep within the pattern of A: only the rows whose values
+    // differ are written into A, with explicit zeros where a term vanished (a broken bond's block).
+    // The kept preconditioner then smooths with this K, and A is neither rebuilt (its CSR
+    // preallocation is the costly part of a re-solve) nor held twice. A new column (a node switched
+    // to PD reaches further) builds A anew. Kept factors need their own A (the Woodbury base).
+    int keep = A_ && same_layout && !factorization_ && !upd_ ? 1 : 0;
+    for (std::size_t i = 0; keep && i < n; ++i)
+      keep = within_pattern(cols.data() + ptr[i], cols.data() + ptr[i + 1], rows_.cols.data() + rows_.ptr[i],
+                            rows_.cols.data() + rows_.ptr[i + 1]);
+    MPI_Allreduce(MPI_IN_PLACE, &keep, 1, MPI_INT, MPI_LAND, PETSC_COMM_WORLD);  // the matrix is collective: all ranks or none
+    if (keep) {
+      for (std::size_t i = 0; i < n; ++i) {
+        const PetscInt* c = cols.data() + ptr[i];
+        const PetscScalar* v = vals.data() + ptr[i];
+        const PetscInt len = ptr[i + 1] - ptr[i];
+        const PetscInt* kc = rows_.cols.data() + rows_.ptr[i];
+        PetscScalar* kv = rows_.vals.data() + rows_.ptr[i];
+        const PetscInt klen = rows_.ptr[i + 1] - rows_.ptr[i];
+        bool changed = false;
+        for (PetscInt a = 0, k = 0; k < klen; ++k) {
+          const PetscScalar x = a < len && c[a] == kc[k] ? v[a++] : 0.0;
+          if (x != kv[k]) {
+            kv[k] = x;
+            changed = true;
+          }
+        }
+        if (!changed) continue;
+        const auto row = static_cast<PetscInt>(first_dof_ + i);
+        check_(MatSetValues(A_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
+        ++rows_updated_;
+      }
+      check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+      check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+      ++updates_in_place_;
+      write_vectors(rhs, value_of_dof, u, n, N);
+      return;
+    }
+    rows_ = std::move(next);
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
     check_(MatCreate(PETSC_COMM_WORLD, &A_), "MatCreate");
     check_(MatSetSizes(A_, static_cast<PetscInt>(n), static_cast<PetscInt>(n), static_cast<PetscInt>(N), static_cast<PetscInt>(N)), "MatSetSizes");
     check_(MatSetBlockSize(A_, dim_), "MatSetBlockSize");
     check_(MatSetType(A_, MATAIJ), "MatSetType");
     // Exact preallocation: the CSR of the owned rows is the pattern (and the values).
-    check_(MatSeqAIJSetPreallocationCSR(A_, ptr.data(), cols.data(), vals.data()), "MatSeqAIJSetPreallocationCSR");
-    check_(MatMPIAIJSetPreallocationCSR(A_, ptr.data(), cols.data(), vals.data()), "MatMPIAIJSetPreallocationCSR");
+    check_(MatSeqAIJSetPreallocationCSR(A_, rows_.ptr.data(), rows_.cols.data(), rows_.vals.data()), "MatSeqAIJSetPreallocationCSR");
+    check_(MatMPIAIJSetPreallocationCSR(A_, rows_.ptr.data(), rows_.cols.data(), rows_.vals.data()), "MatMPIAIJSetPreallocationCSR");
+    // Later updates write into this pattern only, and every rank sets its own rows.
+    check_(MatSetOption(A_, MAT_NEW_NONZERO_LOCATION_ERR, PETSC_TRUE), "MatSetOption");
+    check_(MatSetOption(A_, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");
     // The near-null space of elasticity (rigid-body modes) from the owned nodes' coordinates.
     Vec xyz = nullptr;
     check_(VecCreateMPI(PETSC_COMM_WORLD, static_cast<PetscInt>(n), static_cast<PetscInt>(N), &xyz), "VecCreateMPI");
@@ -470,12 +517,28 @@ class PetscSolver final : public SystemSolver {
       check_(VecDuplicate(x_, &r_), "VecDuplicate");
       check_(VecDuplicate(x_, &warm_), "VecDuplicate");
     }
+    write_vectors(rhs, value_of_dof, u, n, N);
+  }
+
+  /// Whether the sorted columns [c, ce) are all among the sorted columns [k, ke).
+  static bool within_pattern(const PetscInt* c, const PetscInt* ce, const PetscInt* k, const PetscInt* ke) {
+    for (; c != ce; ++c) {
+      while (k != ke && *k < *c) ++k;
+      if (k == ke || *k != *c) return false;
+    }
+    return true;
+  }
+
+  /// b = rhs and the warm start x (the prescribed values, else the last u) on the owned rows.
+  void write_vectors(const std::vector<PetscScalar>& rhs, const std::vector<double>& value_of_dof, const std::vector<double>& u,
+                     std::size_t n, std::size_t N) {
+    PetscScalar* a = nullptr;
     check_(VecGetArray(b_, &a), "VecGetArray");
     std::copy(rhs.begin(), rhs.end(), a);
     check_(VecRestoreArray(b_, &a), "VecRestoreArray");
     check_(VecGetArray(x_, &a), "VecGetArray");
     for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t g = K.first_dof + i;
+      const std::size_t g = first_dof_ + i;
       a[i] = !std::isnan(value_of_dof[g]) ? value_of_dof[g] : (u.size() == N ? u[g] : 0.0);
     }
     check_(VecRestoreArray(x_, &a), "VecRestoreArray");

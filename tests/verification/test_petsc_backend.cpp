@@ -51,6 +51,25 @@ TEST(PetscBackend, ThreePointBendingFollowsTheDirectRun) {
               1e-6 * direct.history.back().at("e_r").at("scheme1").get<double>());
 }
 
+
+TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
+  // A break whose rows stay within the pattern of the PETSc matrix changes only its values (zeros
+  // where a broken bond's block vanished); a node switched to PD reaches new columns and builds the
+  // matrix anew. Either way the run is the direct run's.
+  const auto doc = load_json("jobs/three_point_bending/coarse.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result petsc = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+  expect_same_load_path(petsc, direct, {"F_A", "F_B", "F_C", "F_C_scheme2"}, 1e-8);
+  const auto& num = petsc.extra.at("numerics");
+  const int solves = petsc.extra.at("solver").at("solves").get<int>();
+  const auto in_place = num.at("updates_in_place").get<long long>();
+  EXPECT_GT(in_place, 0) << num.dump();
+  EXPECT_LT(in_place, solves) << num.dump();  // the cold solve and the switches build it
+  // A break changes a few hundred rows of the 8,282, not all of them.
+  const auto rows = num.at("rows_updated_in_place").get<long long>();
+  EXPECT_GT(rows, 0) << num.dump();
+  EXPECT_LT(rows, in_place * 2000) << num.dump();
+}
 TEST(PetscBackend, BrokenshireTinyFollowsTheDirectRun) {
   const auto doc = load_json("tests/specs/brokenshire_tiny.json");
   const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
