@@ -33,20 +33,27 @@ python3 - "$tmp/r.json" "$start" <<'PY'
 import json, sys, time
 wall = time.time() - float(sys.argv[2])
 r = json.load(open(sys.argv[1]))
-log = r["solve_log"]            # [step, break events so far, wall s, iterations]
+log = r["solve_log"]            # [step, break events so far, wall s, iterations, KSP s]
 cold, rest = log[0], log[1:]
 seed = [e for e in rest if e[1] == 0]
 events = [e for e in rest if e[1] > 0]
 print(f"whole run {wall:.0f} s wall, {r['break_events']} break events, {r['broken_bonds']} broken bonds, {r['pd_nodes']} PD nodes")
 print(f"cold pure-FEM solve (step {cold[0]}): {cold[2]:.1f} s, {cold[3]} iterations")
 for e in seed:
-    print(f"PD seed (step {e[0]}): {e[2]:.1f} s, {e[3]} iterations (reused preconditioner)")
+    pc = "a new preconditioner: the rows were re-split by weight" if r["numerics"].get("rank_splits", 0) else "reused preconditioner"
+    print(f"PD seed (step {e[0]}): {e[2]:.1f} s, {e[3]} iterations ({pc})")
 if events:
     t = [e[2] for e in events]
     print(f"break events: {len(events)} re-solves, {sum(t) / len(t):.1f} s each on average ({min(t):.1f}-{max(t):.1f} s), "
           f"{sum(e[3] for e in events) / len(events):.0f} iterations each; {100 * sum(t) / len(t) / cold[2]:.0f} % of the cold solve")
+    if len(events[0]) > 4:
+        k = [e[4] for e in events]
+        print(f"  of which KSPSolve {sum(k) / len(k):.2f} s each, the rest (rows, matrix, gathers) {(sum(t) - sum(k)) / len(t):.2f} s; "
+              f"cold solve: KSPSolve {cold[4]:.2f} s of {cold[2]:.2f} s")
 n = r["numerics"]
 s2 = n.get("scheme2") or {}
+print(f"matrix: {n.get('updates_in_place', 0)} changes written into the kept matrix ({n.get('rows_updated_in_place', 0)} rows on rank 0), "
+      f"the other {len(log) - n.get('updates_in_place', 0)} solves built it anew")
 print(f"preconditioner: {n['pc_setups']} setups ({n['pc_setup_s']:.1f} s), {n['pc_rebuilds']} rebuilds; scheme 2: "
       f"{s2.get('pc_setups', '-')} setups, {s2.get('pc_rebuilds', '-')} rebuilds; worst residual {n['worst_residual']:.2g}")
 if events:

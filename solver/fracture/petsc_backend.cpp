@@ -314,6 +314,16 @@ class PetscSolver final : public SystemSolver {
     return out;
   }
 
+  std::vector<double> concatenate(const std::vector<double>& mine) override {
+    std::vector<int> counts(static_cast<std::size_t>(size_)), offsets(static_cast<std::size_t>(size_) + 1, 0);
+    const int count = static_cast<int>(mine.size());
+    MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, PETSC_COMM_WORLD);
+    for (std::size_t r = 0; r < counts.size(); ++r) offsets[r + 1] = offsets[r] + counts[r];
+    std::vector<double> all(static_cast<std::size_t>(offsets.back()));
+    MPI_Allgatherv(mine.data(), count, MPI_DOUBLE, all.data(), counts.data(), offsets.data(), MPI_DOUBLE, PETSC_COMM_WORLD);
+    return all;
+  }
+
   long long sum(long long mine) override {
     long long total = 0;
     MPI_Allreduce(&mine, &total, 1, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);

@@ -154,12 +154,17 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
   std::size_t blocked_total = 0;
   double check_s = 0, post_s = 0;
   Critical crit, seed_crit;
-  nlohmann::json solve_log = nlohmann::json::array();  // [step, break events so far, wall s, iterations] per scheme 1 solve
+  // [step, break events so far, wall s, iterations, of which the linear solve's s] per scheme 1 solve
+  nlohmann::json solve_log = nlohmann::json::array();
   std::size_t next_snapshot = 0;
   const bool iterative = P.solver.type != SolverType::direct;  // BiCGSTAB or PETSc: iterations per solve
   const bool petsc = P.solver.type == SolverType::petsc;
   const std::string solver_word = petsc ? "PETSc" : iterative ? "BiCGSTAB" : "UMFPACK";
   auto step_text = [&](int step) { return "step " + std::to_string(step) + "/" + std::to_string(P.steps); };
+  // D^2 (90) of every node, each rank computing the nodes it owns on the distributed backend.
+  auto d2_field = [&](const Model& m, const std::vector<double>& u) {
+    return s1.node_field(n, [&](std::size_t first, std::size_t last) { return pddo::d2_indicator(m, u, first, last); });
+  };
 
   for (int step = 1; step <= P.steps && !stopped; ++step) {
     if (progress.cancel_requested()) return std::vector<Error>{{"", "cancelled", ErrorKind::cancelled}};
@@ -173,9 +178,10 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
         progress.report(fraction, step_text(step) + ": solving (" + solver_word + ", " + std::to_string(dim * n) + " dofs, " +
                                       std::to_string(pd_nodes_of(model.kind).size()) + " PD nodes)");
         const auto t1 = Clock::now();
+        const double solve_s0 = cnt.solve_s;
         if (auto e = s1.solve(model, scene.bc, fraction, cnt)) return e;
         // Each solve's cost (not in the history, which nightly comparisons compare key by key).
-        solve_log.push_back({step, events, seconds_since(t1), s1.last.iterations});
+        solve_log.push_back({step, events, seconds_since(t1), s1.last.iterations, cnt.solve_s - solve_s0});
         ++solves_step;
         d2_unit.clear();
         const auto tc = Clock::now();
@@ -234,7 +240,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
             stuck = !g.budget && g.added == 0;
           }
         } else {
-          if (d2_unit.empty()) d2_unit = pddo::d2_indicator(model, s1.u);  // D^2(u1) (90); D^2(lambda u1) = lambda D^2(u1)
+          if (d2_unit.empty()) d2_unit = d2_field(model, s1.u);  // D^2(u1) (90); D^2(lambda u1) = lambda D^2(u1)
           why = "D2(u) above " + short_number(W.d2_threshold);
           g = grow_above_d2(model.kind, d2_unit, lam, W.d2_threshold, scene.allowed, W.max_pd_nodes,
                             [&](std::size_t p, auto&& visit) { scene.layer(p, visit); });
@@ -334,7 +340,7 @@ std::optional<std::vector<Error>> run_sequentially_linear(Model& model, Scene& s
       snap.displacement.resize(dim * n);
       for (std::size_t k = 0; k < dim * n; ++k) snap.displacement[k] = lam * s1.u[k];
       snap.damage = scene.damage(model);
-      snap.d2 = pddo::d2_indicator(model, snap.displacement);  // D^2(u), (90), over the alive bonds
+      snap.d2 = d2_field(model, snap.displacement);  // D^2(u), (90), over the alive bonds
       snap.node_kind.resize(n);
       for (std::size_t p = 0; p < n; ++p) snap.node_kind[p] = static_cast<int>(model.kind[p]);
       if (P.scheme2) {  // the scheme 2 typing of this bond state (kind2: recomputed whenever bonds broke)

@@ -48,6 +48,9 @@ class SystemSolver {
                                                   SolveCounters& c, LastSolve& last) = 0;
   /// Every rank's `mine` (its owned dofs' values, in rank order) as one vector of `total`, on every rank.
   virtual std::vector<double> all_gather(const std::vector<double>& mine, std::size_t total) = 0;
+  /// Every rank's `mine` (any length) joined in rank order, on every rank: a field of the owned
+  /// nodes (one value per node) becomes the field of all nodes.
+  virtual std::vector<double> concatenate(const std::vector<double>& mine) = 0;
   /// The sum of `mine` over the ranks.
   virtual long long sum(long long mine) = 0;
   /// The element-wise sum of `mine` over the ranks (every rank passes a vector of the same size).

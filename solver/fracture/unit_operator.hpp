@@ -129,6 +129,15 @@ class UnitOperator {
   std::string backend_name() const { return system_ ? system_->name() : backend_->name(); }
   /// `v` summed over the MPI ranks (the distributed backend's counters are per rank; v otherwise).
   long long sum_over_ranks(long long v) const { return system_ ? system_->sum(v) : v; }
+  /// A per-node field of all `nodes`, `field(first, last)` giving nodes [first, last): on the
+  /// distributed backend each rank computes the nodes it owns and the parts are joined on every
+  /// rank (the driver is replicated: all ranks need the whole field); otherwise computed whole here.
+  template <class Field>
+  std::vector<double> node_field(std::size_t nodes, Field&& field) const {
+    if (!system_) return field(std::size_t{0}, nodes);
+    const auto [p0, p1] = system_->owned_nodes(nodes);
+    return system_->concatenate(field(p0, p1));
+  }
   /// The distributed backend's numerics block (null for the others).
   nlohmann::json system_numerics() const { return system_ ? system_->numerics() : nlohmann::json(nullptr); }
   /// Column sums of one component's rows of the current K (K0 plus the changed rows):

@@ -24,6 +24,8 @@ std::array<double, 10> derivatives(const lps::Model& m, const std::vector<double
 
 /// D2(u) = |u1,xx| + |u1,yy| + |u1,xy| + |u2,xx| + |u2,yy| + |u2,xy|, eq. (90), per node.
 std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u);
+/// D2(u) of nodes [first, last) only (entry p - first for node p): a rank's share of the field.
+std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last);
 
 /// 3D: first and second derivatives of the three components at mesh node p of the 3D model, over
 /// the alive bonds of its family on the uniform core: for component k, entries
@@ -41,5 +43,7 @@ std::array<double, 27> derivatives_3d(const lps3d::Model& m, const std::vector<d
 std::vector<double> d2_indicator_3d(const lps3d::Model& m, const std::vector<double>& u);
 /// D2(u) of (90) for either model (what the crack driver calls).
 inline std::vector<double> d2_indicator(const lps3d::Model& m, const std::vector<double>& u) { return d2_indicator_3d(m, u); }
+/// The 3D D2(u) of nodes [first, last) only (entry p - first for node p).
+std::vector<double> d2_indicator(const lps3d::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last);
 
 }  // namespace ccmpd::pddo

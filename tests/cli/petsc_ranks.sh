@@ -41,6 +41,27 @@ for n in 1 2 4; do
   compare "$tmp/tpb_direct.out" "$tmp/tpb_petsc$n.out" F_A F_B F_C F_C_scheme2
   [ -f "$tmp/tpb_out$n/result.json" ] || { echo "FAIL: $n ranks wrote no result.json"; exit 1; }
 done
+# The snapshots' D2 field (each rank computes the nodes it owns, the parts joined in rank order):
+# on 2 and 4 ranks the one-rank field, node by node, to the solves' tolerance.
+if command -v h5dump >/dev/null; then
+  last=$(h5dump -n "$tmp/tpb_out1/result.h5" | awk '$1 == "dataset" && $2 ~ /^\/steps\/.*\/D2$/ {d = $2} END {print d}')
+  for n in 1 2 4; do h5dump -m "%.17g" -d "$last" "$tmp/tpb_out$n/result.h5" > "$tmp/d2_$n.txt"; done
+  python3 - "$tmp/d2_1.txt" "$tmp/d2_2.txt" "$tmp/d2_4.txt" "$last" <<'PY'
+import re, sys
+def values(f):
+    body = open(f).read().split("DATA {", 1)[1]
+    return [float(x) for x in re.findall(r"\(\d+\):\s*([^\n]+)", body) for x in x.replace(",", " ").split()]
+one = values(sys.argv[1])
+scale = max(abs(v) for v in one)
+assert len(one) > 1000 and scale > 0, (len(one), scale)
+for f in sys.argv[2:4]:
+    other = values(f)
+    assert len(other) == len(one), (len(other), len(one))
+    worst = max(abs(a - b) for a, b in zip(one, other)) / scale
+    assert worst <= 1e-6, f"{f}: D2 differs from one rank's by {worst:.3g} of its largest value"
+    print(f"  {sys.argv[4]} on {f.split('_')[-1][:-4]} ranks: {len(other)} nodes, within {worst:.2g} of one rank's (largest {scale:.3g})")
+PY
+fi
 
 # MUMPS keeps its factors across break events and takes the driver's Woodbury row updates, the
 # update replicated on every rank: on 1, 2 and 4 ranks the same bond state as the direct run, the

@@ -188,3 +188,32 @@ TEST(Pddo3d, ZeroOutsideTheCoreAndForTooSmallFamilies) {
   EXPECT_GT(inside, 0u);
   EXPECT_GT(outside, 0u);
 }
+
+TEST(Pddo3d, TheFieldOfARangeIsThePerNodeDerivativesWithTheSharedFactorization) {
+  // d2_indicator factorizes the moment matrix of a whole-stencil family once and gives it to every
+  // node whose family is whole; derivatives_3d builds each node's own. Both must give the same
+  // numbers, bit for bit, at interior nodes (shared), surface and cut nodes (their own), and a
+  // range [first, last) is that part of the whole field.
+  const auto cut = [](const std::array<double, 3>& a, const std::array<double, 3>& b) { return (a[0] - 0.05) * (b[0] - 0.05) < 0; };
+  const auto model = box_model(3.0, cut);
+  const Quadratic q = make_quadratic(10.0);
+  const auto u = sample(model, q);
+  const auto D = pddo::d2_indicator_3d(model, u);
+  std::size_t whole = 0;
+  for (std::size_t p = 0; p < model.nodes(); ++p) {
+    const auto d = pddo::derivatives_3d(model, u, p);
+    double sum = 0.0;
+    for (std::size_t k = 0; k < 3; ++k)
+      for (std::size_t a = 3; a < 9; ++a) sum += std::fabs(d[9 * k + a]);
+    ASSERT_EQ(D[p], sum) << "node " << p;
+    std::size_t bonds = 0;
+    for (std::size_t s = 0; s < model.S(); ++s) bonds += model.bond_alive(p, s) && model.neighbour(p, s) >= 0;
+    whole += bonds == model.S();
+  }
+  EXPECT_GT(whole, 0u);                // some families share the factorization ...
+  EXPECT_LT(whole, model.nodes() / 2);  // ... most of this small box's are cut or at a surface
+  const std::size_t first = model.nodes() / 3, last = 2 * model.nodes() / 3;
+  const auto part = pddo::d2_indicator(model, u, first, last);
+  ASSERT_EQ(part.size(), last - first);
+  for (std::size_t p = first; p < last; ++p) ASSERT_EQ(part[p - first], D[p]) << "node " << p;
+}
