@@ -188,6 +188,9 @@ class PetscFactoredBase final : public FactoredBase {
 /// capped so that W stays within this many bytes.
 constexpr double kWoodburyBytes = 1024.0 * 1024.0 * 1024.0;
 
+/// GAMG's graph threshold for an operator with PD rows (PCGAMGSetThreshold; PETSc's default 0 for FEM rows).
+constexpr double kCoupledGraphThreshold = 0.01;
+
 // PETSc and MPI are per process by their nature: whether this process started them is the one
 // piece of state that has to live beside them.
 bool started_here = false;
@@ -199,6 +202,7 @@ class PetscSolver final : public SystemSolver {
     rank_ = w.rank;
     size_ = w.size;
     user_options_ = option_names(P_.petsc_options);
+    user_threshold_ = std::find(user_options_.begin(), user_options_.end(), "-pc_gamg_threshold") != user_options_.end();
   }
 
   ~PetscSolver() override {
@@ -250,8 +254,13 @@ class PetscSolver final : public SystemSolver {
       check_(KSPSetOperators(ksp_, A_, A_), "KSPSetOperators");
       // Factors of an older K do not solve this one (preonly): factorize again at once.
       if (!configuring && factorization_) ++rebuilds_;
-      bool reused = !configuring && !factorization_;
+      // A hierarchy built for FEM rows alone does not serve the coupled operator the PD seed
+      // brings (twice the non-zeros, PD rows reaching 2 delta): build one for it.
+      const bool new_kind = !configuring && !factorization_ && K.has_pd_rows != pc_has_pd_rows_;
+      if (new_kind) ++rebuilds_;
+      bool reused = !configuring && !factorization_ && !new_kind;
       check_(KSPSetReusePreconditioner(ksp_, reused ? PETSC_TRUE : PETSC_FALSE), "KSPSetReusePreconditioner");
+      if (!reused) set_graph_threshold(K.has_pd_rows);
       auto attempt = run_ksp(c, configuring);
       configuring = false;
       const bool poor = attempt.reason < 0 || !(attempt.residual <= P_.tolerance) ||
@@ -261,6 +270,7 @@ class PetscSolver final : public SystemSolver {
         ++rebuilds_;
         check_(VecCopy(warm_, x_), "VecCopy");
         check_(KSPSetReusePreconditioner(ksp_, PETSC_FALSE), "KSPSetReusePreconditioner");
+        set_graph_threshold(K.has_pd_rows);
         attempt = run_ksp(c, false);
         reused = false;
       }
@@ -362,6 +372,7 @@ class PetscSolver final : public SystemSolver {
             {"woodbury_refused", woodbury_refused_},
             {"woodbury_rank_cap", woodbury_rank_cap_},
             {"updates_in_place", updates_in_place_},
+            {"gamg_threshold", user_threshold_ ? nlohmann::json("solver.petsc_options") : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
@@ -401,6 +412,24 @@ class PetscSolver final : public SystemSolver {
   std::unique_ptr<WoodburyRowUpdate> upd_;
   int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
   long long updates_in_place_ = 0, rows_updated_ = 0;  // changes of K written into the kept A
+  bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
+  bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
+  double graph_threshold_ = 0.0;
+
+  /// GAMG's graph threshold for the next hierarchy, unless solver.petsc_options sets one: 0.01 for
+  /// a coupled operator, whose PD rows hold hundreds of weak couplings each (dropping those below
+  /// 1 % of sqrt(a_ii a_jj) from the aggregation graph halves the iterations of the full
+  /// Brokenshire model: 49 -> 29 cold, 29 -> 15 per break event, docs/benchmarks.md); PETSc's 0 for
+  /// FEM rows alone, where 0.01 only makes the setup dearer.
+  void set_graph_threshold(bool has_pd_rows) {
+    pc_has_pd_rows_ = has_pd_rows;
+    if (user_threshold_) return;
+    PC pc = nullptr;
+    check_(KSPGetPC(ksp_, &pc), "KSPGetPC");
+    PetscReal v = has_pd_rows ? kCoupledGraphThreshold : 0.0;
+    check_(PCGAMGSetThreshold(pc, &v, 1), "PCGAMGSetThreshold");  // no-op for other preconditioners
+    graph_threshold_ = v;
+  }
 
   /// Frees what is sized by the row layout: the KSP (and its preconditioner), the vectors and the
   /// gather scatter, and the matrix.

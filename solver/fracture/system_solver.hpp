@@ -22,6 +22,7 @@ namespace ccmpd::fracture {
 /// ascending columns: row i is dof first_dof + i.
 struct OwnedRows {
   std::size_t first_dof = 0;
+  bool has_pd_rows = false;  // the operator couples PD rows (false: FEM rows only)
   std::vector<int> ptr{0};
   std::vector<int> cols;
   std::vector<double> vals;

@@ -277,6 +277,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   }
   nnz_ = system_->sum(static_cast<long long>(rows_.vals.size()));
   c.reduce_s += seconds_since(t);
+  rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
   if (auto e = system_->solve(rows_, value_of_dof_, coords, x, fraction, c, last)) return e;
   u = std::move(x);

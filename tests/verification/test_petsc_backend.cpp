@@ -52,6 +52,29 @@ TEST(PetscBackend, ThreePointBendingFollowsTheDirectRun) {
 }
 
 
+TEST(PetscBackend, TheCoupledOperatorGetsItsOwnHierarchyWithAGraphThreshold) {
+  // The PD seed turns the FEM operator into a coupled one: a new GAMG hierarchy is built for it,
+  // with the weak couplings of the PD rows (below 1 % of sqrt(a_ii a_jj)) left out of the
+  // aggregation graph. Fewer iterations than the same run with PETSc's threshold 0, which a
+  // -pc_gamg_threshold in solver.petsc_options sets and which then stands.
+  const auto doc = load_json("tests/specs/brokenshire_tiny.json");
+  const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
+  const Result coupled = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+  const Result plain = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}, {"petsc_options", "-pc_gamg_threshold 0"}})));
+  expect_same_load_path(coupled, direct, {"F_A", "F_B", "F_C", "F_D"}, 1e-8);
+  expect_same_load_path(plain, direct, {"F_A", "F_B", "F_C", "F_D"}, 1e-8);
+  const auto& nc = coupled.extra.at("numerics");
+  const auto& np = plain.extra.at("numerics");
+  EXPECT_EQ(nc.at("gamg_threshold").get<double>(), 0.01) << nc.dump();
+  EXPECT_EQ(np.at("gamg_threshold"), "solver.petsc_options") << np.dump();
+  // Scheme 1: the cold FEM hierarchy, then the coupled one at the seed (no other rebuild here).
+  EXPECT_EQ(nc.at("pc_setups").get<int>(), 2) << nc.dump();
+  EXPECT_EQ(nc.at("pc_rebuilds").get<int>(), 1) << nc.dump();
+  const int its_coupled = coupled.extra.at("solver").at("iterations").get<int>();
+  const int its_plain = plain.extra.at("solver").at("iterations").get<int>();
+  EXPECT_LT(its_coupled, its_plain * 3 / 4) << its_coupled << " against " << its_plain;
+}
+
 TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
   // A break whose rows stay within the pattern of the PETSc matrix changes only its values (zeros
   // where a broken bond's block vanished); a node switched to PD reaches new columns and builds the
