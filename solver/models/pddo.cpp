@@ -153,7 +153,8 @@ std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>&
 
 std::array<double, 27> derivatives_3d(const lps3d::Model& m, const std::vector<double>& u, std::size_t p) {
   if (m.core(p) < 0) return {};
-  return family_derivatives<3, 9>(family_3d(m, bond_weights_3d(m), p), u, p, m.delta);
+  const std::vector<double> w = bond_weights_3d(m);
+  return family_derivatives<3, 9>(family_3d(m, w, p), u, p, m.delta);
 }
 
 std::vector<double> d2_indicator_3d(const lps3d::Model& m, const std::vector<double>& u) { return d2_indicator(m, u, 0, m.nodes()); }
