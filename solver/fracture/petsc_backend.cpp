@@ -372,7 +372,9 @@ class PetscSolver final : public SystemSolver {
             {"woodbury_refused", woodbury_refused_},
             {"woodbury_rank_cap", woodbury_rank_cap_},
             {"updates_in_place", updates_in_place_},
-            {"gamg_threshold", user_threshold_ ? nlohmann::json("solver.petsc_options") : nlohmann::json(graph_threshold_)},
+            {"gamg_threshold", pc_type_ != PCGAMG     ? nlohmann::json(nullptr)
+                               : user_threshold_ ? nlohmann::json("solver.petsc_options")
+                                                 : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }

@@ -3,7 +3,6 @@
 #include <Eigen/Dense>
 
 #include <cmath>
-#include <utility>
 
 namespace ccmpd::pddo {
 
@@ -22,13 +21,41 @@ Eigen::Matrix<double, 9, 1> basis(const std::array<double, 3>& s) {
   return P;
 }
 
-/// The moment matrix A = sum_j w_j P P^T of a node whose family is the whole stencil (every bond
-/// alive, every neighbour in the model), factorized once: it is the same for every such node.
+/// P(xi / delta): the basis on the scaled offset (the monomials O(1) whatever the units).
+template <std::size_t Dim, int Nb>
+Eigen::Matrix<double, Nb, 1> scaled_basis(const std::array<double, Dim>& xi, double delta) {
+  std::array<double, Dim> s{};
+  for (std::size_t a = 0; a < Dim; ++a) s[a] = xi[a] / delta;
+  return basis(s);
+}
+
+/// The moment matrix A = sum_j w_j P P^T over what `family(visit)` visits, in its order.
+template <std::size_t Dim, int Nb, class Family>
+Eigen::Matrix<double, Nb, Nb> moment_matrix(Family&& family, double delta) {
+  Eigen::Matrix<double, Nb, Nb> A = Eigen::Matrix<double, Nb, Nb>::Zero();
+  family([&](const std::array<double, Dim>& xi, double w, std::size_t) {
+    const Eigen::Matrix<double, Nb, 1> P = scaled_basis<Dim, Nb>(xi, delta);
+    A.noalias() += w * P * P.transpose();
+  });
+  return A;
+}
+
+/// The factorized moment matrix of a node whose family is the whole stencil (every bond alive,
+/// every neighbour in the model): the same for every such node, so factorized once.
 template <int Nb>
 struct FullFamily {
   std::size_t bonds = 0;
   Eigen::FullPivLU<Eigen::Matrix<double, Nb, Nb>> lu;
 };
+
+/// FullFamily of a stencil of `bonds` bonds, `stencil(visit)` visiting each (xi, w) in stencil order.
+template <std::size_t Dim, int Nb, class Stencil>
+FullFamily<Nb> full_family(std::size_t bonds, double delta, Stencil&& stencil) {
+  FullFamily<Nb> f;
+  f.bonds = bonds;
+  f.lu.compute(moment_matrix<Dim, Nb>(stencil, delta));
+  return f;
+}
 
 /// The PDDO of one family, written once for both bases: with P(s) on s = xi / delta (so that the
 /// monomials are O(1) and A is well scaled whatever the units), A = sum_j w_j P P^T and
@@ -39,30 +66,19 @@ struct FullFamily {
 template <std::size_t Dim, int Nb, class Family>
 std::array<double, Dim * Nb> family_derivatives(Family&& family, const std::vector<double>& u, std::size_t p, double delta,
                                                 const FullFamily<Nb>* full = nullptr) {
-  auto P_of = [delta](const std::array<double, Dim>& xi) {
-    std::array<double, Dim> s{};
-    for (std::size_t a = 0; a < Dim; ++a) s[a] = xi[a] / delta;
-    return Eigen::Matrix<double, Nb, 1>(basis(s));
-  };
   Eigen::Matrix<double, Nb, static_cast<int>(Dim)> b = Eigen::Matrix<double, Nb, static_cast<int>(Dim)>::Zero();
   std::size_t bonds = 0;
   family([&](const std::array<double, Dim>& xi, double w, std::size_t q) {
-    const Eigen::Matrix<double, Nb, 1> P = P_of(xi);
+    const Eigen::Matrix<double, Nb, 1> P = scaled_basis<Dim, Nb>(xi, delta);
     for (std::size_t k = 0; k < Dim; ++k) b.col(static_cast<Eigen::Index>(k)) += w * P * (u[Dim * q + k] - u[Dim * p + k]);
     ++bonds;
   });
   Eigen::FullPivLU<Eigen::Matrix<double, Nb, Nb>> own;
   const Eigen::FullPivLU<Eigen::Matrix<double, Nb, Nb>>* lu = &own;
-  if (full && bonds == full->bonds) {
+  if (full && bonds == full->bonds)
     lu = &full->lu;
-  } else {
-    Eigen::Matrix<double, Nb, Nb> A = Eigen::Matrix<double, Nb, Nb>::Zero();
-    family([&](const std::array<double, Dim>& xi, double w, std::size_t) {
-      const Eigen::Matrix<double, Nb, 1> P = P_of(xi);
-      A.noalias() += w * P * P.transpose();
-    });
-    own.compute(A);
-  }
+  else
+    own.compute(moment_matrix<Dim, Nb>(family, delta));
   std::array<double, Dim * Nb> out{};
   if (lu->rank() < Nb) return out;
   const Eigen::Matrix<double, Nb, static_cast<int>(Dim)> d = lu->solve(b);
@@ -70,23 +86,6 @@ std::array<double, Dim * Nb> family_derivatives(Family&& family, const std::vect
     for (int a = 0; a < Nb; ++a)
       out[Nb * k + static_cast<std::size_t>(a)] = d(a, static_cast<Eigen::Index>(k)) / (a < static_cast<int>(Dim) ? delta : delta * delta);
   return out;
-}
-
-/// FullFamily of a stencil whose bond s has offset xi(s) and weight w(s), s = 0 .. bonds - 1.
-template <std::size_t Dim, int Nb, class Bond>
-FullFamily<Nb> full_family(std::size_t bonds, double delta, Bond&& bond) {
-  FullFamily<Nb> f;
-  f.bonds = bonds;
-  Eigen::Matrix<double, Nb, Nb> A = Eigen::Matrix<double, Nb, Nb>::Zero();
-  for (std::size_t s = 0; s < bonds; ++s) {
-    const auto [xi, w] = bond(s);
-    std::array<double, Dim> r{};
-    for (std::size_t a = 0; a < Dim; ++a) r[a] = xi[a] / delta;
-    const Eigen::Matrix<double, Nb, 1> P = basis(r);
-    A.noalias() += w * P * P.transpose();
-  }
-  f.lu.compute(A);
-  return f;
 }
 
 // D2 (90) per node of [first, last): the sum of |second derivatives| (entries Dim .. Nb-1 of each component).
@@ -144,9 +143,10 @@ std::array<double, 10> derivatives(const lps::Model& m, const std::vector<double
 std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u) { return d2_indicator(m, u, 0, m.nodes()); }
 
 std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last) {
-  const auto full = full_family<2, 5>(m.S(), m.delta, [&](std::size_t s) {
-    return std::pair{std::array<double, 2>{m.stencil[s].di * m.grid.dx, m.stencil[s].dj * m.grid.dx},
-                     gaussian_weight(m.r[s], m.delta) * m.stencil[s].area};
+  const auto full = full_family<2, 5>(m.S(), m.delta, [&](auto&& visit) {
+    for (std::size_t s = 0; s < m.S(); ++s)
+      visit(std::array<double, 2>{m.stencil[s].di * m.grid.dx, m.stencil[s].dj * m.grid.dx}, gaussian_weight(m.r[s], m.delta) * m.stencil[s].area,
+            std::size_t{0});
   });
   return d2_of<2, 5>(first, last, [&](std::size_t p) { return family_derivatives<2, 5>(family_2d(m, p), u, p, m.delta, &full); });
 }
@@ -162,9 +162,11 @@ std::vector<double> d2_indicator_3d(const lps3d::Model& m, const std::vector<dou
 std::vector<double> d2_indicator(const lps3d::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last) {
   const double dx = m.mesh.dx;
   const std::vector<double> w = bond_weights_3d(m);
-  const auto full = full_family<3, 9>(m.S(), m.delta, [&](std::size_t s) {
-    const auto& o = m.stencil.off[s];
-    return std::pair{std::array<double, 3>{o[0] * dx, o[1] * dx, o[2] * dx}, w[s]};
+  const auto full = full_family<3, 9>(m.S(), m.delta, [&](auto&& visit) {
+    for (std::size_t s = 0; s < m.S(); ++s) {
+      const auto& o = m.stencil.off[s];
+      visit(std::array<double, 3>{o[0] * dx, o[1] * dx, o[2] * dx}, w[s], std::size_t{0});
+    }
   });
   return d2_of<3, 9>(first, last, [&](std::size_t p) {
     return m.core(p) < 0 ? std::array<double, 27>{} : family_derivatives<3, 9>(family_3d(m, w, p), u, p, m.delta, &full);
