@@ -48,11 +48,11 @@ struct FullFamily {
   Eigen::FullPivLU<Eigen::Matrix<double, Nb, Nb>> lu;
 };
 
-/// FullFamily of a stencil of `bonds` bonds, `stencil(visit)` visiting each (xi, w) in stencil order.
+/// FullFamily of a stencil, `stencil(visit)` visiting each of its bonds (xi, w) in stencil order.
 template <std::size_t Dim, int Nb, class Stencil>
-FullFamily<Nb> full_family(std::size_t bonds, double delta, Stencil&& stencil) {
+FullFamily<Nb> full_family(double delta, Stencil&& stencil) {
   FullFamily<Nb> f;
-  f.bonds = bonds;
+  stencil([&](const std::array<double, Dim>&, double, std::size_t) { ++f.bonds; });
   f.lu.compute(moment_matrix<Dim, Nb>(stencil, delta));
   return f;
 }
@@ -143,7 +143,7 @@ std::array<double, 10> derivatives(const lps::Model& m, const std::vector<double
 std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u) { return d2_indicator(m, u, 0, m.nodes()); }
 
 std::vector<double> d2_indicator(const lps::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last) {
-  const auto full = full_family<2, 5>(m.S(), m.delta, [&](auto&& visit) {
+  const auto full = full_family<2, 5>(m.delta, [&](auto&& visit) {
     for (std::size_t s = 0; s < m.S(); ++s)
       visit(std::array<double, 2>{m.stencil[s].di * m.grid.dx, m.stencil[s].dj * m.grid.dx}, gaussian_weight(m.r[s], m.delta) * m.stencil[s].area,
             std::size_t{0});
@@ -162,7 +162,7 @@ std::vector<double> d2_indicator_3d(const lps3d::Model& m, const std::vector<dou
 std::vector<double> d2_indicator(const lps3d::Model& m, const std::vector<double>& u, std::size_t first, std::size_t last) {
   const double dx = m.mesh.dx;
   const std::vector<double> w = bond_weights_3d(m);
-  const auto full = full_family<3, 9>(m.S(), m.delta, [&](auto&& visit) {
+  const auto full = full_family<3, 9>(m.delta, [&](auto&& visit) {
     for (std::size_t s = 0; s < m.S(); ++s) {
       const auto& o = m.stencil.off[s];
       visit(std::array<double, 3>{o[0] * dx, o[1] * dx, o[2] * dx}, w[s], std::size_t{0});
