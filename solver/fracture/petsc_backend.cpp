@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstring>
 #include <sstream>
 #include <stdexcept>
 
@@ -376,6 +377,7 @@ class PetscSolver final : public SystemSolver {
                                : user_threshold_ ? nlohmann::json("solver.petsc_options")
                                                  : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
+            {"updates_of_changed_rows", updates_of_changed_rows_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -409,11 +411,14 @@ class PetscSolver final : public SystemSolver {
     std::vector<PetscScalar> vals;
   };
   SystemRows rows_, base_rows_;  // the current system; the one the kept factors are of
+  std::vector<PetscScalar> rhs_;  // b on the owned rows, for constraints_
+  std::vector<double> constraints_;  // value_of_dof of the system (NaN: free)
   std::size_t first_dof_ = 0;
   std::unique_ptr<PetscFactoredBase> base_;
   std::unique_ptr<WoodburyRowUpdate> upd_;
   int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
   long long updates_in_place_ = 0, rows_updated_ = 0;  // changes of K written into the kept A
+  long long updates_of_changed_rows_ = 0;  // of those, built from K's changed rows alone
   bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
   bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
   double graph_threshold_ = 0.0;
@@ -446,86 +451,133 @@ class PetscSolver final : public SystemSolver {
 
   std::string ksp_description() const { return ksp_type_.empty() ? std::string("KSP") : ksp_type_ + " + " + pc_type_; }
 
+  /// Row i of the system from row i of K, appended to cols and vals; returns its right-hand side.
+  /// A prescribed dof's row is s u_i = s v (s: 1 or |K_ii|); a free row keeps its free columns and
+  /// moves the prescribed ones to the right-hand side (as MatZeroRowsColumns would).
+  double system_row(const OwnedRows& K, std::size_t i, const std::vector<double>& value_of_dof, std::vector<PetscInt>& cols,
+                    std::vector<PetscScalar>& vals) const {
+    const std::size_t g = K.first_dof + i;
+    const double v = value_of_dof[g];
+    if (!std::isnan(v)) {
+      double s = 1.0;
+      if (P_.dirichlet_scale == DirichletScale::diagonal) {
+        s = 0.0;
+        for (int t = K.ptr[i]; t < K.ptr[i + 1]; ++t)
+          if (static_cast<std::size_t>(K.cols[static_cast<std::size_t>(t)]) == g) s = std::fabs(K.vals[static_cast<std::size_t>(t)]);
+        if (!(s > 0.0)) s = 1.0;
+      }
+      cols.push_back(static_cast<PetscInt>(g));
+      vals.push_back(s);
+      return s * v;
+    }
+    double rhs = 0.0;
+    for (int t = K.ptr[i]; t < K.ptr[i + 1]; ++t) {
+      const auto j = static_cast<std::size_t>(K.cols[static_cast<std::size_t>(t)]);
+      const double kv = K.vals[static_cast<std::size_t>(t)];
+      if (std::isnan(value_of_dof[j])) {
+        cols.push_back(static_cast<PetscInt>(j));
+        vals.push_back(kv);
+      } else {
+        rhs -= kv * value_of_dof[j];
+      }
+    }
+    return rhs;
+  }
+
+  /// Writes system row i (cols c, values v, len entries, within the pattern of rows_ row i) into
+  /// rows_ and, where a value differs, into A: zeros where the row has no entry.
+  void write_row(std::size_t i, const PetscInt* c, const PetscScalar* v, PetscInt len) {
+    const PetscInt* kc = rows_.cols.data() + rows_.ptr[i];
+    PetscScalar* kv = rows_.vals.data() + rows_.ptr[i];
+    const PetscInt klen = rows_.ptr[i + 1] - rows_.ptr[i];
+    bool changed = false;
+    for (PetscInt a = 0, k = 0; k < klen; ++k) {
+      const PetscScalar x = a < len && c[a] == kc[k] ? v[a++] : 0.0;
+      if (x != kv[k]) {
+        kv[k] = x;
+        changed = true;
+      }
+    }
+    if (!changed) return;
+    const auto row = static_cast<PetscInt>(first_dof_ + i);
+    check_(MatSetValues(A_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
+    ++rows_updated_;
+  }
+
+  /// The constraints are those of the last system (the same dofs prescribed to the same values).
+  bool same_constraints(const std::vector<double>& value_of_dof) const {
+    return value_of_dof.size() == constraints_.size() &&
+           std::memcmp(value_of_dof.data(), constraints_.data(), value_of_dof.size() * sizeof(double)) == 0;
+  }
+
   /// A (the system with its Dirichlet rows), b and the warm start x from the owned rows.
   void build_system(const OwnedRows& K, const std::vector<double>& value_of_dof, const std::vector<double>& coords,
                     const std::vector<double>& u) {
     const std::size_t n = K.rows(), N = value_of_dof.size();
     const bool same_layout = first_dof_ == K.first_dof && rows_.ptr.size() == n + 1;
     first_dof_ = K.first_dof;
+    // Kept factors need their own A (the Woodbury base); any other A takes a change in place.
+    const bool in_place = A_ && same_layout && !factorization_ && !upd_;
+    // K written over in place with the same constraints (a break): only its changed rows are
+    // built, and the other rows of A and b stand.
+    int rows_only = in_place && K.kept_pattern && same_constraints(value_of_dof) ? 1 : 0;
+    SystemRows part;
+    std::vector<PetscScalar> part_rhs;
+    if (rows_only) {
+      for (std::size_t i : K.changed) {
+        part_rhs.push_back(system_row(K, i, value_of_dof, part.cols, part.vals));
+        part.ptr.push_back(static_cast<PetscInt>(part.cols.size()));
+        const std::size_t k = part.ptr.size() - 2;
+        if (!within_pattern(part.cols.data() + part.ptr[k], part.cols.data() + part.ptr[k + 1], rows_.cols.data() + rows_.ptr[i],
+                            rows_.cols.data() + rows_.ptr[i + 1])) {
+          rows_only = 0;
+          break;
+        }
+      }
+    }
+    MPI_Allreduce(MPI_IN_PLACE, &rows_only, 1, MPI_INT, MPI_LAND, PETSC_COMM_WORLD);  // the matrix is collective
+    if (rows_only) {
+      for (std::size_t k = 0; k < K.changed.size(); ++k) {
+        const std::size_t i = K.changed[k];
+        write_row(i, part.cols.data() + part.ptr[k], part.vals.data() + part.ptr[k], part.ptr[k + 1] - part.ptr[k]);
+        rhs_[i] = part_rhs[k];
+      }
+      check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+      check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+      ++updates_in_place_;
+      ++updates_of_changed_rows_;
+      write_vectors(rhs_, value_of_dof, u, n, N);
+      return;
+    }
     SystemRows next;
     std::vector<PetscInt>& ptr = next.ptr;
     std::vector<PetscInt>& cols = next.cols;
     std::vector<PetscScalar>& vals = next.vals;
     ptr.assign(n + 1, 0);
-    cols.clear();
-    vals.clear();
-    std::vector<PetscScalar> rhs(n, 0.0);
+    rhs_.assign(n, 0.0);
+    constraints_ = value_of_dof;
     cols.reserve(K.cols.size());
     vals.reserve(K.vals.size());
     for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t g = K.first_dof + i;
-      const double v = value_of_dof[g];
-      if (!std::isnan(v)) {
-        double s = 1.0;
-        if (P_.dirichlet_scale == DirichletScale::diagonal) {
-          s = 0.0;
-          for (int t = K.ptr[i]; t < K.ptr[i + 1]; ++t)
-            if (static_cast<std::size_t>(K.cols[static_cast<std::size_t>(t)]) == g) s = std::fabs(K.vals[static_cast<std::size_t>(t)]);
-          if (!(s > 0.0)) s = 1.0;
-        }
-        cols.push_back(static_cast<PetscInt>(g));
-        vals.push_back(s);
-        rhs[i] = s * v;
-      } else {
-        // The prescribed columns move to the right-hand side (as MatZeroRowsColumns would).
-        for (int t = K.ptr[i]; t < K.ptr[i + 1]; ++t) {
-          const auto j = static_cast<std::size_t>(K.cols[static_cast<std::size_t>(t)]);
-          const double kv = K.vals[static_cast<std::size_t>(t)];
-          if (std::isnan(value_of_dof[j])) {
-            cols.push_back(static_cast<PetscInt>(j));
-            vals.push_back(kv);
-          } else {
-            rhs[i] -= kv * value_of_dof[j];
-          }
-        }
-      }
+      rhs_[i] = system_row(K, i, value_of_dof, cols, vals);
       ptr[i + 1] = static_cast<PetscInt>(cols.size());
     }
     // A change of K (a break) whose rows keep within the pattern of A: only the rows whose values
     // differ are written into A, with explicit zeros where a term vanished (a broken bond's block).
     // The kept preconditioner then smooths with this K, and A is neither rebuilt (its CSR
     // preallocation is the costly part of a re-solve) nor held twice. A new column (a node switched
-    // to PD reaches further) builds A anew. Kept factors need their own A (the Woodbury base).
-    int keep = A_ && same_layout && !factorization_ && !upd_ ? 1 : 0;
+    // to PD reaches further) builds A anew.
+    int keep = in_place ? 1 : 0;
     for (std::size_t i = 0; keep && i < n; ++i)
       keep = within_pattern(cols.data() + ptr[i], cols.data() + ptr[i + 1], rows_.cols.data() + rows_.ptr[i],
                             rows_.cols.data() + rows_.ptr[i + 1]);
     MPI_Allreduce(MPI_IN_PLACE, &keep, 1, MPI_INT, MPI_LAND, PETSC_COMM_WORLD);  // the matrix is collective: all ranks or none
     if (keep) {
-      for (std::size_t i = 0; i < n; ++i) {
-        const PetscInt* c = cols.data() + ptr[i];
-        const PetscScalar* v = vals.data() + ptr[i];
-        const PetscInt len = ptr[i + 1] - ptr[i];
-        const PetscInt* kc = rows_.cols.data() + rows_.ptr[i];
-        PetscScalar* kv = rows_.vals.data() + rows_.ptr[i];
-        const PetscInt klen = rows_.ptr[i + 1] - rows_.ptr[i];
-        bool changed = false;
-        for (PetscInt a = 0, k = 0; k < klen; ++k) {
-          const PetscScalar x = a < len && c[a] == kc[k] ? v[a++] : 0.0;
-          if (x != kv[k]) {
-            kv[k] = x;
-            changed = true;
-          }
-        }
-        if (!changed) continue;
-        const auto row = static_cast<PetscInt>(first_dof_ + i);
-        check_(MatSetValues(A_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
-        ++rows_updated_;
-      }
+      for (std::size_t i = 0; i < n; ++i) write_row(i, cols.data() + ptr[i], vals.data() + ptr[i], ptr[i + 1] - ptr[i]);
       check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
       check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
       ++updates_in_place_;
-      write_vectors(rhs, value_of_dof, u, n, N);
+      write_vectors(rhs_, value_of_dof, u, n, N);
       return;
     }
     rows_ = std::move(next);
@@ -558,7 +610,7 @@ class PetscSolver final : public SystemSolver {
       check_(VecDuplicate(x_, &r_), "VecDuplicate");
       check_(VecDuplicate(x_, &warm_), "VecDuplicate");
     }
-    write_vectors(rhs, value_of_dof, u, n, N);
+    write_vectors(rhs_, value_of_dof, u, n, N);
   }
 
   /// Whether the sorted columns [c, ce) are all among the sorted columns [k, ke).

@@ -23,6 +23,10 @@ namespace ccmpd::fracture {
 struct OwnedRows {
   std::size_t first_dof = 0;
   bool has_pd_rows = false;  // the operator couples PD rows (false: FEM rows only)
+  // The same ptr and cols as at the last solve, written over in place: only the rows in `changed`
+  // (ascending, local) may hold other values, and entries of vanished terms hold explicit zeros.
+  bool kept_pattern = false;
+  std::vector<std::size_t> changed;
   std::vector<int> ptr{0};
   std::vector<int> cols;
   std::vector<double> vals;

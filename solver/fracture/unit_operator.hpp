@@ -62,7 +62,49 @@ class RefreshedRows {
   }
 
   std::size_t rows_recomputed() const { return changed_.size(); }
+
+  /// Writes the recomputed rows over `rows` (the last rows, which ptr0 indexes) when each of them
+  /// keeps within its old columns, as a break does (a broken bond's block leaves the rows): an entry
+  /// no block fills holds an explicit zero, and vacant[i] counts those of row i. `rows.changed`
+  /// lists the rows written. False, with nothing written, when a block reaches a new column (a node
+  /// switched to PD reaches further): then write() copies into new arrays.
+  bool write_in_place(OwnedRows& rows, std::vector<int>& vacant) const {
+    for (std::size_t k = 0; k < changed_.size(); ++k) {
+      // A node's dim rows share its blocks' columns: its first row decides.
+      const std::size_t i = dim * (changed_[k] - p0_);
+      const int* c = rows.cols.data() + ptr0_[i];
+      const int* ce = rows.cols.data() + ptr0_[i + 1];
+      for (const Block& blk : fresh_[k])
+        for (std::size_t b = 0; b < dim; ++b) {
+          const auto col = static_cast<int>(dim * blk.q + b);
+          while (c != ce && *c < col) ++c;
+          if (c == ce || *c != col) return false;
+        }
+    }
+    rows.changed.clear();
+    for (std::size_t k = 0; k < changed_.size(); ++k)
+      for (std::size_t a = 0; a < dim; ++a) {
+        const std::size_t i = dim * (changed_[k] - p0_) + a;
+        auto pos = static_cast<std::size_t>(ptr0_[i]);
+        const auto end = static_cast<std::size_t>(ptr0_[i + 1]);
+        std::fill(rows.vals.begin() + static_cast<std::ptrdiff_t>(pos), rows.vals.begin() + static_cast<std::ptrdiff_t>(end), 0.0);
+        for (const Block& blk : fresh_[k])
+          for (std::size_t b = 0; b < dim; ++b) {
+            const auto col = static_cast<int>(dim * blk.q + b);
+            while (rows.cols[pos] != col) ++pos;
+            rows.vals[pos++] = blk.b[dim * a + b];
+          }
+        vacant[i] = static_cast<int>(end - static_cast<std::size_t>(ptr0_[i])) - static_cast<int>(dim * fresh_[k].size());
+        rows.changed.push_back(i);
+      }
+    return true;
+  }
   long long nonzeros() const { return start_.back(); }
+  /// The recomputed rows hold no explicit zeros after write(): the others keep their count.
+  void clear_vacant(std::vector<int>& vacant) const {
+    for (std::size_t p : changed_)
+      for (std::size_t a = 0; a < dim; ++a) vacant[dim * (p - p0_) + a] = 0;
+  }
 
   /// Writes the new rows: ptr (rows + 1 offsets from 0), cols and vals (nonzeros() each), from the
   /// last rows' cols0 and vals0 (indexed by ptr0).
@@ -151,6 +193,7 @@ class UnitOperator {
   std::unique_ptr<ReducedSolver> backend_;
   std::unique_ptr<SystemSolver> system_;
   OwnedRows rows_;                                    // system_: this rank's rows of K
+  std::vector<int> vacant_;                           // per row of rows_: explicit zeros left by terms that vanished
   long long nnz_ = 0;
   std::size_t free_dofs_ = 0;
   CsrMatrix K0_;
@@ -178,6 +221,12 @@ class UnitOperator {
   std::optional<std::vector<std::size_t>> balanced_split(std::size_t n, std::size_t p0, std::size_t p1);
   /// The largest rank's non-zeros over the mean, from every rank's owned rows (collective).
   double owned_rows_share() const;
+  /// This rank's non-zeros of K: the entries of rows_ less the explicit zeros of vanished terms.
+  long long owned_nonzeros() const {
+    long long v = 0;
+    for (int z : vacant_) v += z;
+    return static_cast<long long>(rows_.vals.size()) - v;
+  }
   static constexpr double kMaxRowShare = 1.2;
   double row_share_ = 1.0;  // the largest rank's non-zeros over the mean, at the last solve
 
@@ -205,6 +254,8 @@ void assemble_owned_rows(const Model& m, std::size_t p0, std::size_t p1, OwnedRo
   std::vector<long long> start(n + 1, 0);
   for (std::size_t i = 0; i < n; ++i) start[i + 1] = start[i] + static_cast<long long>(dim * dim) * count[i];
   out.first_dof = dim * p0;
+  out.kept_pattern = false;
+  out.changed.clear();
   out.ptr.assign(dim * n + 1, 0);
   out.cols.resize(static_cast<std::size_t>(start[n]));
   out.vals.resize(static_cast<std::size_t>(start[n]));
@@ -237,19 +288,25 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   auto [p0, p1] = system_->owned_nodes(n);
   auto t = Clock::now();
   if (rows_.rows() == dim * (p1 - p0) && rows_.first_dof == dim * p0 && alive_seen_.size() == model.alive.size()) {
-    // Only the rows a change reaches are computed again from the laws; the others are copied.
+    // Only the rows a change reaches are computed again from the laws: written over the last rows
+    // when they keep within their columns (a break), else into new arrays with the others copied.
     const RefreshedRows<Model, Block> refreshed(model, changed_nodes(model), p0, p1, rows_.ptr.data());
-    OwnedRows fresh;
-    fresh.first_dof = rows_.first_dof;
-    fresh.ptr.resize(rows_.ptr.size());
-    fresh.cols.resize(static_cast<std::size_t>(refreshed.nonzeros()));
-    fresh.vals.resize(static_cast<std::size_t>(refreshed.nonzeros()));
-    refreshed.write(rows_.cols.data(), rows_.vals.data(), fresh.ptr.data(), fresh.cols.data(), fresh.vals.data());
     c.rows_recomputed += static_cast<long long>(refreshed.rows_recomputed());
-    rows_ = std::move(fresh);
+    rows_.kept_pattern = refreshed.write_in_place(rows_, vacant_);
+    if (!rows_.kept_pattern) {
+      OwnedRows fresh;
+      fresh.first_dof = rows_.first_dof;
+      fresh.ptr.resize(rows_.ptr.size());
+      fresh.cols.resize(static_cast<std::size_t>(refreshed.nonzeros()));
+      fresh.vals.resize(static_cast<std::size_t>(refreshed.nonzeros()));
+      refreshed.write(rows_.cols.data(), rows_.vals.data(), fresh.ptr.data(), fresh.cols.data(), fresh.vals.data());
+      rows_ = std::move(fresh);
+      refreshed.clear_vacant(vacant_);
+    }
     c.rows_s += seconds_since(t);
   } else {
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
+    vacant_.assign(rows_.rows(), 0);
     c.assemble_s += seconds_since(t);
   }
   alive_seen_ = model.alive;
@@ -259,6 +316,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     std::tie(p0, p1) = system_->owned_nodes(n);
     t = Clock::now();
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
+    vacant_.assign(rows_.rows(), 0);
     c.assemble_s += seconds_since(t);
     row_share_ = owned_rows_share();
   }
@@ -275,7 +333,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     const auto x = node_position(model, p);
     for (std::size_t a = 0; a < dim; ++a) coords[dim * (p - p0) + a] = x[a];
   }
-  nnz_ = system_->sum(static_cast<long long>(rows_.vals.size()));
+  nnz_ = system_->sum(owned_nonzeros());
   c.reduce_s += seconds_since(t);
   rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
@@ -304,7 +362,7 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
 template <class Model, class Block>
 double UnitOperator<Model, Block>::owned_rows_share() const {
   std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
-  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.vals.size());
+  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(owned_nonzeros());
   return largest_share(system_->sum(load));
 }
 
@@ -319,7 +377,7 @@ std::optional<std::vector<std::size_t>> UnitOperator<Model, Block>::balanced_spl
   std::vector<double> mine(rows_.rows(), 0.0);
   for (std::size_t p = p0; p < p1; ++p) {
     const std::size_t r0 = dim * (p - p0);
-    mine[r0] = static_cast<double>(rows_.ptr[r0 + dim] - rows_.ptr[r0]);
+    for (std::size_t a = 0; a < dim; ++a) mine[r0] += static_cast<double>(rows_.ptr[r0 + a + 1] - rows_.ptr[r0 + a] - vacant_[r0 + a]);
   }
   const std::vector<double> per_dof = system_->all_gather(mine, dim * n);
   std::vector<double> weight(n);

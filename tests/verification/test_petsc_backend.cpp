@@ -88,6 +88,10 @@ TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
   const auto in_place = num.at("updates_in_place").get<long long>();
   EXPECT_GT(in_place, 0) << num.dump();
   EXPECT_LT(in_place, solves) << num.dump();  // the cold solve and the switches build it
+  // A break writes K's rows over in place: only those rows of the system are built again.
+  const auto from_changed = num.at("updates_of_changed_rows").get<long long>();
+  EXPECT_GT(from_changed, 0) << num.dump();
+  EXPECT_LE(from_changed, in_place) << num.dump();
   // A break changes a few hundred rows of the 8,282, not all of them.
   const auto rows = num.at("rows_updated_in_place").get<long long>();
   EXPECT_GT(rows, 0) << num.dump();
