@@ -36,6 +36,7 @@ struct SolverParams {
   std::string petsc_options;         // petsc: a PETSc options string (solver.petsc_options)
   DirichletScale dirichlet_scale = DirichletScale::diagonal;  // petsc
   double rebuild_factor = 3.0;       // petsc: rebuild the reused preconditioner past this * the cold iterations
+  bool block_operator = true;        // petsc: the Krylov products and the fine smoother on a BAIJ copy of A
   UpdateMode update = UpdateMode::woodbury;  // petsc: woodbury when the options factorize, else refactorize
   int update_rank = 600;             // woodbury: most rows changed since the last factorization
   int update_new_rows = 0;           // woodbury: most rows one change may add (0: update_rank / 2)

@@ -209,6 +209,7 @@ class PetscSolver final : public SystemSolver {
   ~PetscSolver() override {
     release_layout();
     if (A_) MatDestroy(&A_);
+    if (B_) MatDestroy(&B_);
     // The options database is the process's: take this spec's options out again.
     for (const auto& name : user_options_) PetscOptionsClearValue(nullptr, name.c_str());
   }
@@ -252,7 +253,8 @@ class PetscSolver final : public SystemSolver {
         // The changed rows passed what the update takes, or it missed the tolerance: factorize this K.
         ++woodbury_refused_;
       }
-      check_(KSPSetOperators(ksp_, A_, A_), "KSPSetOperators");
+      if (block_operator_wanted() && !B_) build_block_operator();
+      check_(KSPSetOperators(ksp_, B_ ? B_ : A_, A_), "KSPSetOperators");
       // Factors of an older K do not solve this one (preonly): factorize again at once.
       if (!configuring && factorization_) ++rebuilds_;
       // A hierarchy built for FEM rows alone does not serve the coupled operator the PD seed
@@ -378,6 +380,9 @@ class PetscSolver final : public SystemSolver {
                                                  : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
             {"updates_of_changed_rows", updates_of_changed_rows_},
+            {"operator", block_builds_ > 0 ? "baij" : "aij"},
+            {"block_operator_builds", block_builds_},
+            {"block_operator_s", block_build_s_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -397,6 +402,10 @@ class PetscSolver final : public SystemSolver {
   std::vector<std::string> user_options_;
   KSP ksp_ = nullptr;
   Mat A_ = nullptr;
+  // A's copy in block CSR (BAIJ, bs = dim): the operator of the Krylov products and, through
+  // PCMG's use of the outer operator, of the finest level's smoother and residual. BAIJ reads one
+  // column index per block; GAMG builds its hierarchy from AIJ only, so A_ stays the Pmat.
+  Mat B_ = nullptr;
   Vec x_ = nullptr, b_ = nullptr, r_ = nullptr, warm_ = nullptr, all_ = nullptr;
   VecScatter to_all_ = nullptr;
   std::string ksp_type_, pc_type_;
@@ -419,6 +428,8 @@ class PetscSolver final : public SystemSolver {
   int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
   long long updates_in_place_ = 0, rows_updated_ = 0;  // changes of K written into the kept A
   long long updates_of_changed_rows_ = 0;  // of those, built from K's changed rows alone
+  int block_builds_ = 0;  // B_ built (the cold solve, and whenever A is built anew)
+  double block_build_s_ = 0.0;
   bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
   bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
   double graph_threshold_ = 0.0;
@@ -445,6 +456,7 @@ class PetscSolver final : public SystemSolver {
     base_.reset();  // before the KSP: it applies the KSP's preconditioner
     if (ksp_) KSPDestroy(&ksp_);
     if (A_) MatDestroy(&A_);
+    if (B_) MatDestroy(&B_);
     for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
     if (to_all_) VecScatterDestroy(&to_all_);
   }
@@ -501,7 +513,95 @@ class PetscSolver final : public SystemSolver {
     if (!changed) return;
     const auto row = static_cast<PetscInt>(first_dof_ + i);
     check_(MatSetValues(A_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
+    if (B_) check_(MatSetValues(B_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
     ++rows_updated_;
+  }
+
+  void assemble_updates() {
+    for (Mat M : {A_, B_}) {
+      if (!M) continue;
+      check_(MatAssemblyBegin(M, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+      check_(MatAssemblyEnd(M, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    }
+  }
+
+  /// A Krylov method's products run on B_ (solver.block_operator); a factorization (preonly) makes none.
+  bool block_operator_wanted() {
+    if (!P_.block_operator || dim_ < 2 || factorization_) return false;
+    PetscBool preonly = PETSC_FALSE;
+    check_(PetscObjectTypeCompare(reinterpret_cast<PetscObject>(ksp_), KSPPREONLY, &preonly), "PetscObjectTypeCompare");
+    return !preonly;
+  }
+
+  /// B_ from rows_: each node's dim rows become one block row over the union of their blocks'
+  /// columns (a prescribed dof's row, diagonal only, and the free rows' moved columns leave zeros in
+  /// their blocks). The products are A's: the same terms in the same column order, and a padded
+  /// zero adds nothing.
+  void build_block_operator() {
+    const auto t0 = Clock::now();
+    const auto bs = static_cast<PetscInt>(dim_);
+    const auto ubs = static_cast<std::size_t>(bs);
+    const std::size_t n = rows_.ptr.size() - 1, nb = n / ubs;
+    PetscInt M = 0;
+    check_(MatGetSize(A_, &M, nullptr), "MatGetSize");
+    // The block columns of block row I, ascending, into `blocks` (seen[c] == I: already there).
+    std::vector<PetscInt> seen(static_cast<std::size_t>(M / bs), -1), blocks;
+    auto block_columns = [&](std::size_t I) {
+      blocks.clear();
+      for (std::size_t i = I * ubs; i < (I + 1) * ubs; ++i)
+        for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t) {
+          const PetscInt c = rows_.cols[static_cast<std::size_t>(t)] / bs;
+          if (seen[static_cast<std::size_t>(c)] != static_cast<PetscInt>(I)) {
+            seen[static_cast<std::size_t>(c)] = static_cast<PetscInt>(I);
+            blocks.push_back(c);
+          }
+        }
+      if (!std::is_sorted(blocks.begin(), blocks.end())) std::sort(blocks.begin(), blocks.end());
+    };
+    // Exact preallocation per block row: blocks in the owned columns and the others.
+    PetscInt c0 = 0, c1 = 0;
+    check_(MatGetOwnershipRangeColumn(A_, &c0, &c1), "MatGetOwnershipRangeColumn");
+    std::vector<PetscInt> d_nnz(nb, 0), o_nnz(nb, 0);
+    for (std::size_t I = 0; I < nb; ++I) {
+      block_columns(I);
+      for (PetscInt c : blocks) ++(c * bs >= c0 && c * bs < c1 ? d_nnz : o_nnz)[I];
+    }
+    std::fill(seen.begin(), seen.end(), -1);
+    PetscInt m = 0;
+    check_(MatGetLocalSize(A_, &m, nullptr), "MatGetLocalSize");
+    check_(MatCreate(PETSC_COMM_WORLD, &B_), "MatCreate");
+    check_(MatSetSizes(B_, m, m, M, M), "MatSetSizes");
+    check_(MatSetBlockSize(B_, bs), "MatSetBlockSize");
+    check_(MatSetType(B_, MATBAIJ), "MatSetType");
+    check_(MatXAIJSetPreallocation(B_, bs, d_nnz.data(), o_nnz.data(), nullptr, nullptr), "MatXAIJSetPreallocation");
+    // A block row at a time, its blocks column-oriented (v[block][column][row]: PETSc inserts
+    // row-oriented blocks only one at a time); row updates after are row-oriented again.
+    check_(MatSetOption(B_, MAT_ROW_ORIENTED, PETSC_FALSE), "MatSetOption");
+    check_(MatSetOption(B_, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");  // every rank sets its own rows
+    std::vector<PetscScalar> bv;
+    for (std::size_t I = 0; I < nb; ++I) {
+      block_columns(I);
+      bv.assign(blocks.size() * ubs * ubs, 0.0);
+      for (std::size_t r = 0; r < ubs; ++r) {
+        const std::size_t i = I * ubs + r;
+        auto b = blocks.begin();
+        for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t) {
+          const PetscInt col = rows_.cols[static_cast<std::size_t>(t)];
+          while (*b < col / bs) ++b;  // the row's columns ascend, and so do its blocks
+          const auto k = static_cast<std::size_t>(b - blocks.begin());
+          bv[(k * ubs + static_cast<std::size_t>(col % bs)) * ubs + r] = rows_.vals[static_cast<std::size_t>(t)];
+        }
+      }
+      const auto row = static_cast<PetscInt>(first_dof_ / ubs + I);
+      check_(MatSetValuesBlocked(B_, 1, &row, static_cast<PetscInt>(blocks.size()), blocks.data(), bv.data(), INSERT_VALUES),
+             "MatSetValuesBlocked");
+    }
+    check_(MatAssemblyBegin(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+    check_(MatAssemblyEnd(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    check_(MatSetOption(B_, MAT_ROW_ORIENTED, PETSC_TRUE), "MatSetOption");
+    check_(MatSetOption(B_, MAT_NEW_NONZERO_LOCATION_ERR, PETSC_TRUE), "MatSetOption");
+    ++block_builds_;
+    block_build_s_ += seconds_since(t0);
   }
 
   /// The constraints are those of the last system (the same dofs prescribed to the same values).
@@ -542,8 +642,7 @@ class PetscSolver final : public SystemSolver {
         write_row(i, part.cols.data() + part.ptr[k], part.vals.data() + part.ptr[k], part.ptr[k + 1] - part.ptr[k]);
         rhs_[i] = part_rhs[k];
       }
-      check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
-      check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+      assemble_updates();
       ++updates_in_place_;
       ++updates_of_changed_rows_;
       write_vectors(rhs_, value_of_dof, u, n, N);
@@ -574,14 +673,14 @@ class PetscSolver final : public SystemSolver {
     MPI_Allreduce(MPI_IN_PLACE, &keep, 1, MPI_INT, MPI_LAND, PETSC_COMM_WORLD);  // the matrix is collective: all ranks or none
     if (keep) {
       for (std::size_t i = 0; i < n; ++i) write_row(i, cols.data() + ptr[i], vals.data() + ptr[i], ptr[i + 1] - ptr[i]);
-      check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
-      check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+      assemble_updates();
       ++updates_in_place_;
       write_vectors(rhs_, value_of_dof, u, n, N);
       return;
     }
     rows_ = std::move(next);
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
+    if (B_) check_(MatDestroy(&B_), "MatDestroy");  // built again from rows_ before the solve
     check_(MatCreate(PETSC_COMM_WORLD, &A_), "MatCreate");
     check_(MatSetSizes(A_, static_cast<PetscInt>(n), static_cast<PetscInt>(n), static_cast<PetscInt>(N), static_cast<PetscInt>(N)), "MatSetSizes");
     check_(MatSetBlockSize(A_, dim_), "MatSetBlockSize");

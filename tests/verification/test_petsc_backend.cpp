@@ -97,6 +97,32 @@ TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
   EXPECT_GT(rows, 0) << num.dump();
   EXPECT_LT(rows, in_place * 2000) << num.dump();
 }
+TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
+  // solver.block_operator (default): the iterations' products and the finest smoother's run on a
+  // BAIJ copy of the AIJ matrix GAMG is built from, built with it and updated in place with it. The
+  // same terms summed in another grouping: the run is the AIJ run's to rounding, iteration for
+  // iteration. A 2D (bs 2) and a 3D (bs 3) crack run.
+  for (const char* spec : {"jobs/three_point_bending/coarse.json", "tests/specs/brokenshire_tiny.json"}) {
+    SCOPED_TRACE(spec);
+    const auto doc = load_json(spec);
+    const Result block = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
+    const Result aij = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}, {"block_operator", false}})));
+    const double worst = expect_same_load_path(block, aij, {"F_A", "F_B", "F_C"}, 1e-10);
+    EXPECT_LT(worst, 1e-10);
+    EXPECT_EQ(block.extra.at("solver").at("iterations"), aij.extra.at("solver").at("iterations"));
+    const auto& nb = block.extra.at("numerics");
+    const auto& na = aij.extra.at("numerics");
+    EXPECT_EQ(nb.at("operator"), "baij") << nb.dump();
+    EXPECT_EQ(na.at("operator"), "aij") << na.dump();
+    EXPECT_EQ(na.at("block_operator_builds").get<int>(), 0) << na.dump();
+    // Built with A (the cold solve, and where a switch to PD builds A anew), not at every break.
+    const int builds = nb.at("block_operator_builds").get<int>();
+    EXPECT_GE(builds, 2) << nb.dump();
+    const auto scheme1_solves = static_cast<int>(block.extra.at("solve_log").size());
+    EXPECT_EQ(builds, scheme1_solves - nb.at("updates_in_place").get<int>()) << nb.dump();
+  }
+}
+
 TEST(PetscBackend, BrokenshireTinyFollowsTheDirectRun) {
   const auto doc = load_json("tests/specs/brokenshire_tiny.json");
   const Result direct = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "direct"}})));
@@ -128,6 +154,7 @@ TEST(PetscBackend, MumpsThroughPetscOptionsRebuildsItsFactorsOnChange) {
   const auto& num = lu.extra.at("numerics");
   EXPECT_EQ(num.at("ksp"), "preonly");
   EXPECT_EQ(num.at("pc"), "lu");
+  EXPECT_EQ(num.at("operator"), "aij");  // a factorization makes no products to speed up
   EXPECT_GT(num.at("pc_rebuilds").get<int>(), 0);
   EXPECT_EQ(num.at("pc_setups").get<int>(), num.at("pc_rebuilds").get<int>() + 1);  // scheme 1's KSP: one cold setup
   EXPECT_EQ(num.at("scheme2").at("pc_setups").get<int>(), num.at("scheme2").at("pc_rebuilds").get<int>() + 1);
