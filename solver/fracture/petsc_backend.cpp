@@ -253,7 +253,10 @@ class PetscSolver final : public SystemSolver {
         // The changed rows passed what the update takes, or it missed the tolerance: factorize this K.
         ++woodbury_refused_;
       }
-      if (block_operator_wanted() && !B_) build_block_operator();
+      // A matrix kept for a second solve (written in place) takes its block copy: a copy costs
+      // about 15 products of A, so a matrix solved once (the cold solve, a switch that builds A
+      // anew) is left without one.
+      if (!B_ && !a_built_ && block_operator_wanted()) build_block_operator();
       check_(KSPSetOperators(ksp_, B_ ? B_ : A_, A_), "KSPSetOperators");
       // Factors of an older K do not solve this one (preonly): factorize again at once.
       if (!configuring && factorization_) ++rebuilds_;
@@ -402,9 +405,10 @@ class PetscSolver final : public SystemSolver {
   std::vector<std::string> user_options_;
   KSP ksp_ = nullptr;
   Mat A_ = nullptr;
-  // A's copy in block CSR (BAIJ, bs = dim): the operator of the Krylov products and, through
-  // PCMG's use of the outer operator, of the finest level's smoother and residual. BAIJ reads one
-  // column index per block; GAMG builds its hierarchy from AIJ only, so A_ stays the Pmat.
+  // A's copy in block CSR (BAIJ, bs = dim), made once A is kept for a second solve: the operator
+  // of the Krylov products and, through PCMG's use of the outer operator, of the finest level's
+  // smoother and residual (6 of a V-cycle iteration's products here). BAIJ reads one column index
+  // per block; GAMG builds its hierarchy from AIJ only, so A_ stays the Pmat.
   Mat B_ = nullptr;
   Vec x_ = nullptr, b_ = nullptr, r_ = nullptr, warm_ = nullptr, all_ = nullptr;
   VecScatter to_all_ = nullptr;
@@ -428,7 +432,8 @@ class PetscSolver final : public SystemSolver {
   int woodbury_solves_ = 0, woodbury_refused_ = 0, woodbury_rank_cap_ = 0;
   long long updates_in_place_ = 0, rows_updated_ = 0;  // changes of K written into the kept A
   long long updates_of_changed_rows_ = 0;  // of those, built from K's changed rows alone
-  int block_builds_ = 0;  // B_ built (the cold solve, and whenever A is built anew)
+  bool a_built_ = false;  // the last build_system built A anew (else wrote into the kept A)
+  int block_builds_ = 0;  // B_ built (at the first solve that writes into a kept A)
   double block_build_s_ = 0.0;
   bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
   bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
@@ -613,6 +618,7 @@ class PetscSolver final : public SystemSolver {
   /// A (the system with its Dirichlet rows), b and the warm start x from the owned rows.
   void build_system(const OwnedRows& K, const std::vector<double>& value_of_dof, const std::vector<double>& coords,
                     const std::vector<double>& u) {
+    a_built_ = false;
     const std::size_t n = K.rows(), N = value_of_dof.size();
     const bool same_layout = first_dof_ == K.first_dof && rows_.ptr.size() == n + 1;
     first_dof_ = K.first_dof;
@@ -679,6 +685,7 @@ class PetscSolver final : public SystemSolver {
       return;
     }
     rows_ = std::move(next);
+    a_built_ = true;
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
     if (B_) check_(MatDestroy(&B_), "MatDestroy");  // built again from rows_ before the solve
     check_(MatCreate(PETSC_COMM_WORLD, &A_), "MatCreate");

@@ -98,13 +98,15 @@ TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
   EXPECT_LT(rows, in_place * 2000) << num.dump();
 }
 TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
-  // solver.block_operator (default): the iterations' products and the finest smoother's run on a
-  // BAIJ copy of the AIJ matrix GAMG is built from, built with it and updated in place with it. The
-  // same terms summed in another grouping: the run is the AIJ run's to rounding, iteration for
-  // iteration. A 2D (bs 2) and a 3D (bs 3) crack run.
-  for (const char* spec : {"jobs/three_point_bending/coarse.json", "tests/specs/brokenshire_tiny.json"}) {
-    SCOPED_TRACE(spec);
-    const auto doc = load_json(spec);
+  // solver.block_operator (default): once a matrix is kept for a second solve (a break written in
+  // place), the iterations' products and the finest smoother's run on a BAIJ copy of it, updated
+  // in place with it; GAMG's hierarchy stays built from the AIJ matrix. The same terms summed in
+  // another grouping: the run is the AIJ run's to rounding, iteration for iteration. A 2D (bs 2)
+  // and a 3D (bs 3) crack run; the 3D seed zone is wide enough that its breaks switch no node.
+  auto tiny = load_json("tests/specs/brokenshire_tiny.json");
+  tiny["fracture"]["seed_radius"] = 0.05;
+  for (const auto& doc : {load_json("jobs/three_point_bending/coarse.json"), tiny}) {
+    SCOPED_TRACE(doc.at("scene").get<std::string>());
     const Result block = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
     const Result aij = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}, {"block_operator", false}})));
     const double worst = expect_same_load_path(block, aij, {"F_A", "F_B", "F_C"}, 1e-10);
@@ -115,11 +117,13 @@ TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
     EXPECT_EQ(nb.at("operator"), "baij") << nb.dump();
     EXPECT_EQ(na.at("operator"), "aij") << na.dump();
     EXPECT_EQ(na.at("block_operator_builds").get<int>(), 0) << na.dump();
-    // Built with A (the cold solve, and where a switch to PD builds A anew), not at every break.
+    // One copy per kept matrix, not one per solve: the matrices built anew and solved once (the
+    // cold solve) have none.
     const int builds = nb.at("block_operator_builds").get<int>();
-    EXPECT_GE(builds, 2) << nb.dump();
-    const auto scheme1_solves = static_cast<int>(block.extra.at("solve_log").size());
-    EXPECT_EQ(builds, scheme1_solves - nb.at("updates_in_place").get<int>()) << nb.dump();
+    const int in_place = nb.at("updates_in_place").get<int>();
+    EXPECT_GE(builds, 1) << nb.dump();
+    EXPECT_LT(builds, in_place + 1) << nb.dump();
+    EXPECT_LT(builds, static_cast<int>(block.extra.at("solve_log").size()) - 1) << nb.dump();
   }
 }
 
