@@ -540,8 +540,7 @@ class PetscSolver final : public SystemSolver {
 
   /// B_ from rows_: each node's dim rows become one block row over the union of their blocks'
   /// columns (a prescribed dof's row, diagonal only, and the free rows' moved columns leave zeros in
-  /// their blocks). The products are A's: the same terms in the same column order, and a padded
-  /// zero adds nothing.
+  /// their blocks). Its products are A's terms, summed block by block (A's to rounding).
   void build_block_operator() {
     const auto t0 = Clock::now();
     const auto bs = static_cast<PetscInt>(dim_);
@@ -563,15 +562,18 @@ class PetscSolver final : public SystemSolver {
         }
       if (!std::is_sorted(blocks.begin(), blocks.end())) std::sort(blocks.begin(), blocks.end());
     };
-    // Exact preallocation per block row: blocks in the owned columns and the others.
+    // Every block row's block columns (bj from bi), and the exact preallocation: blocks in the
+    // owned columns and the others.
     PetscInt c0 = 0, c1 = 0;
     check_(MatGetOwnershipRangeColumn(A_, &c0, &c1), "MatGetOwnershipRangeColumn");
-    std::vector<PetscInt> d_nnz(nb, 0), o_nnz(nb, 0);
+    std::vector<PetscInt> bi(nb + 1, 0), bj, d_nnz(nb, 0), o_nnz(nb, 0);
+    bj.reserve(rows_.cols.size() / (ubs * ubs));
     for (std::size_t I = 0; I < nb; ++I) {
       block_columns(I);
       for (PetscInt c : blocks) ++(c * bs >= c0 && c * bs < c1 ? d_nnz : o_nnz)[I];
+      bj.insert(bj.end(), blocks.begin(), blocks.end());
+      bi[I + 1] = static_cast<PetscInt>(bj.size());
     }
-    std::fill(seen.begin(), seen.end(), -1);
     PetscInt m = 0;
     check_(MatGetLocalSize(A_, &m, nullptr), "MatGetLocalSize");
     check_(MatCreate(PETSC_COMM_WORLD, &B_), "MatCreate");
@@ -585,21 +587,21 @@ class PetscSolver final : public SystemSolver {
     check_(MatSetOption(B_, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");  // every rank sets its own rows
     std::vector<PetscScalar> bv;
     for (std::size_t I = 0; I < nb; ++I) {
-      block_columns(I);
-      bv.assign(blocks.size() * ubs * ubs, 0.0);
+      const PetscInt* b0 = bj.data() + bi[I];
+      const PetscInt nblocks = bi[I + 1] - bi[I];
+      bv.assign(static_cast<std::size_t>(nblocks) * ubs * ubs, 0.0);
       for (std::size_t r = 0; r < ubs; ++r) {
         const std::size_t i = I * ubs + r;
-        auto b = blocks.begin();
+        const PetscInt* b = b0;
         for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t) {
           const PetscInt col = rows_.cols[static_cast<std::size_t>(t)];
           while (*b < col / bs) ++b;  // the row's columns ascend, and so do its blocks
-          const auto k = static_cast<std::size_t>(b - blocks.begin());
+          const auto k = static_cast<std::size_t>(b - b0);
           bv[(k * ubs + static_cast<std::size_t>(col % bs)) * ubs + r] = rows_.vals[static_cast<std::size_t>(t)];
         }
       }
       const auto row = static_cast<PetscInt>(first_dof_ / ubs + I);
-      check_(MatSetValuesBlocked(B_, 1, &row, static_cast<PetscInt>(blocks.size()), blocks.data(), bv.data(), INSERT_VALUES),
-             "MatSetValuesBlocked");
+      check_(MatSetValuesBlocked(B_, 1, &row, nblocks, b0, bv.data(), INSERT_VALUES), "MatSetValuesBlocked");
     }
     check_(MatAssemblyBegin(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
     check_(MatAssemblyEnd(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
@@ -687,7 +689,7 @@ class PetscSolver final : public SystemSolver {
     rows_ = std::move(next);
     a_built_ = true;
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
-    if (B_) check_(MatDestroy(&B_), "MatDestroy");  // built again from rows_ before the solve
+    if (B_) check_(MatDestroy(&B_), "MatDestroy");  // copied again once the new A is kept
     check_(MatCreate(PETSC_COMM_WORLD, &A_), "MatCreate");
     check_(MatSetSizes(A_, static_cast<PetscInt>(n), static_cast<PetscInt>(n), static_cast<PetscInt>(N), static_cast<PetscInt>(N)), "MatSetSizes");
     check_(MatSetBlockSize(A_, dim_), "MatSetBlockSize");
