@@ -207,9 +207,7 @@ class PetscSolver final : public SystemSolver {
   }
 
   ~PetscSolver() override {
-    release_layout();
-    if (A_) MatDestroy(&A_);
-    if (B_) MatDestroy(&B_);
+    release_layout();  // the matrices too
     // The options database is the process's: take this spec's options out again.
     for (const auto& name : user_options_) PetscOptionsClearValue(nullptr, name.c_str());
   }
@@ -330,15 +328,7 @@ class PetscSolver final : public SystemSolver {
     return out;
   }
 
-  std::vector<double> concatenate(const std::vector<double>& mine) override {
-    std::vector<int> counts(static_cast<std::size_t>(size_)), offsets(static_cast<std::size_t>(size_) + 1, 0);
-    const int count = static_cast<int>(mine.size());
-    MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, PETSC_COMM_WORLD);
-    for (std::size_t r = 0; r < counts.size(); ++r) offsets[r + 1] = offsets[r] + counts[r];
-    std::vector<double> all(static_cast<std::size_t>(offsets.back()));
-    MPI_Allgatherv(mine.data(), count, MPI_DOUBLE, all.data(), counts.data(), offsets.data(), MPI_DOUBLE, PETSC_COMM_WORLD);
-    return all;
-  }
+  std::vector<double> concatenate(const std::vector<double>& mine) override { return all_gather_v(mine, MPI_DOUBLE); }
 
   long long sum(long long mine) override {
     long long total = 0;

@@ -30,7 +30,14 @@ struct OwnedRows {
   std::vector<int> ptr{0};
   std::vector<int> cols;
   std::vector<double> vals;
+  std::vector<int> vacant;  // per row: its explicit zeros (entries of vanished terms)
   std::size_t rows() const { return ptr.size() - 1; }
+  /// The entries less the explicit zeros.
+  long long nonzeros() const {
+    long long v = 0;
+    for (int z : vacant) v += z;
+    return static_cast<long long>(vals.size()) - v;
+  }
 };
 
 class SystemSolver {

@@ -65,10 +65,10 @@ class RefreshedRows {
 
   /// Writes the recomputed rows over `rows` (the last rows, which ptr0 indexes) when each of them
   /// keeps within its old columns, as a break does (a broken bond's block leaves the rows): an entry
-  /// no block fills holds an explicit zero, and vacant[i] counts those of row i. `rows.changed`
+  /// no block fills holds an explicit zero, and rows.vacant[i] counts those of row i. `rows.changed`
   /// lists the rows written. False, with nothing written, when a block reaches a new column (a node
   /// switched to PD reaches further): then write() copies into new arrays.
-  bool write_in_place(OwnedRows& rows, std::vector<int>& vacant) const {
+  bool write_in_place(OwnedRows& rows) const {
     for (std::size_t k = 0; k < changed_.size(); ++k) {
       // A node's dim rows share its blocks' columns: its first row decides.
       const std::size_t i = dim * (changed_[k] - p0_);
@@ -94,7 +94,7 @@ class RefreshedRows {
             while (rows.cols[pos] != col) ++pos;
             rows.vals[pos++] = blk.b[dim * a + b];
           }
-        vacant[i] = static_cast<int>(end - static_cast<std::size_t>(ptr0_[i])) - static_cast<int>(dim * fresh_[k].size());
+        rows.vacant[i] = static_cast<int>(end - static_cast<std::size_t>(ptr0_[i])) - static_cast<int>(dim * fresh_[k].size());
         rows.changed.push_back(i);
       }
     return true;
@@ -193,7 +193,6 @@ class UnitOperator {
   std::unique_ptr<ReducedSolver> backend_;
   std::unique_ptr<SystemSolver> system_;
   OwnedRows rows_;                                    // system_: this rank's rows of K
-  std::vector<int> vacant_;                           // per row of rows_: explicit zeros left by terms that vanished
   long long nnz_ = 0;
   std::size_t free_dofs_ = 0;
   CsrMatrix K0_;
@@ -221,12 +220,6 @@ class UnitOperator {
   std::optional<std::vector<std::size_t>> balanced_split(std::size_t n, std::size_t p0, std::size_t p1);
   /// The largest rank's non-zeros over the mean, from every rank's owned rows (collective).
   double owned_rows_share() const;
-  /// This rank's non-zeros of K: the entries of rows_ less the explicit zeros of vanished terms.
-  long long owned_nonzeros() const {
-    long long v = 0;
-    for (int z : vacant_) v += z;
-    return static_cast<long long>(rows_.vals.size()) - v;
-  }
   static constexpr double kMaxRowShare = 1.2;
   double row_share_ = 1.0;  // the largest rank's non-zeros over the mean, at the last solve
 
@@ -256,6 +249,7 @@ void assemble_owned_rows(const Model& m, std::size_t p0, std::size_t p1, OwnedRo
   out.first_dof = dim * p0;
   out.kept_pattern = false;
   out.changed.clear();
+  out.vacant.assign(dim * n, 0);
   out.ptr.assign(dim * n + 1, 0);
   out.cols.resize(static_cast<std::size_t>(start[n]));
   out.vals.resize(static_cast<std::size_t>(start[n]));
@@ -292,7 +286,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     // when they keep within their columns (a break), else into new arrays with the others copied.
     const RefreshedRows<Model, Block> refreshed(model, changed_nodes(model), p0, p1, rows_.ptr.data());
     c.rows_recomputed += static_cast<long long>(refreshed.rows_recomputed());
-    rows_.kept_pattern = refreshed.write_in_place(rows_, vacant_);
+    rows_.kept_pattern = refreshed.write_in_place(rows_);
     if (!rows_.kept_pattern) {
       OwnedRows fresh;
       fresh.first_dof = rows_.first_dof;
@@ -300,13 +294,13 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
       fresh.cols.resize(static_cast<std::size_t>(refreshed.nonzeros()));
       fresh.vals.resize(static_cast<std::size_t>(refreshed.nonzeros()));
       refreshed.write(rows_.cols.data(), rows_.vals.data(), fresh.ptr.data(), fresh.cols.data(), fresh.vals.data());
+      fresh.vacant = std::move(rows_.vacant);
+      refreshed.clear_vacant(fresh.vacant);
       rows_ = std::move(fresh);
-      refreshed.clear_vacant(vacant_);
     }
     c.rows_s += seconds_since(t);
   } else {
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
-    vacant_.assign(rows_.rows(), 0);
     c.assemble_s += seconds_since(t);
   }
   alive_seen_ = model.alive;
@@ -316,7 +310,6 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     std::tie(p0, p1) = system_->owned_nodes(n);
     t = Clock::now();
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
-    vacant_.assign(rows_.rows(), 0);
     c.assemble_s += seconds_since(t);
     row_share_ = owned_rows_share();
   }
@@ -333,7 +326,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     const auto x = node_position(model, p);
     for (std::size_t a = 0; a < dim; ++a) coords[dim * (p - p0) + a] = x[a];
   }
-  nnz_ = system_->sum(owned_nonzeros());
+  nnz_ = system_->sum(rows_.nonzeros());
   c.reduce_s += seconds_since(t);
   rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
@@ -362,7 +355,7 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
 template <class Model, class Block>
 double UnitOperator<Model, Block>::owned_rows_share() const {
   std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
-  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(owned_nonzeros());
+  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.nonzeros());
   return largest_share(system_->sum(load));
 }
 
@@ -377,7 +370,7 @@ std::optional<std::vector<std::size_t>> UnitOperator<Model, Block>::balanced_spl
   std::vector<double> mine(rows_.rows(), 0.0);
   for (std::size_t p = p0; p < p1; ++p) {
     const std::size_t r0 = dim * (p - p0);
-    for (std::size_t a = 0; a < dim; ++a) mine[r0] += static_cast<double>(rows_.ptr[r0 + a + 1] - rows_.ptr[r0 + a] - vacant_[r0 + a]);
+    for (std::size_t a = 0; a < dim; ++a) mine[r0] += static_cast<double>(rows_.ptr[r0 + a + 1] - rows_.ptr[r0 + a] - rows_.vacant[r0 + a]);
   }
   const std::vector<double> per_dof = system_->all_gather(mine, dim * n);
   std::vector<double> weight(n);
