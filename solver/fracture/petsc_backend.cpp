@@ -376,6 +376,9 @@ class PetscSolver final : public SystemSolver {
             {"operator", block_builds_ > 0 ? "baij" : "aij"},
             {"block_operator_builds", block_builds_},
             {"block_operator_s", block_build_s_},
+            {"block_operator_solves", block_operator_solves_},
+            {"finest_level_block_solves", finest_level_block_solves_},
+            {"finest_level_pointings", finest_level_pointings_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
 
@@ -396,9 +399,9 @@ class PetscSolver final : public SystemSolver {
   KSP ksp_ = nullptr;
   Mat A_ = nullptr;
   // A's copy in block CSR (BAIJ, bs = dim), made once A is kept for a second solve: the operator
-  // of the Krylov products and, through PCMG's use of the outer operator, of the finest level's
-  // smoother and residual (6 of a V-cycle iteration's products here). BAIJ reads one column index
-  // per block; GAMG builds its hierarchy from AIJ only, so A_ stays the Pmat.
+  // of the Krylov products and of a multigrid's finest-level smoother and residual
+  // (finest_level_on_current_operator; 6 of an iteration's products here). BAIJ reads one column
+  // index per block; GAMG builds its hierarchy from AIJ only, so A_ stays the Pmat.
   Mat B_ = nullptr;
   Vec x_ = nullptr, b_ = nullptr, r_ = nullptr, warm_ = nullptr, all_ = nullptr;
   VecScatter to_all_ = nullptr;
@@ -424,6 +427,9 @@ class PetscSolver final : public SystemSolver {
   long long updates_of_changed_rows_ = 0;  // of those, built from K's changed rows alone
   bool a_built_ = false;  // the last build_system built A anew (else wrote into the kept A)
   int block_builds_ = 0;  // B_ built (at the first solve that writes into a kept A)
+  int finest_level_pointings_ = 0;  // a kept hierarchy's finest level given the current operator
+  int block_operator_solves_ = 0;  // solves whose Krylov products ran on B_
+  int finest_level_block_solves_ = 0;  // of those, the ones whose finest smoother's operator was BAIJ too
   double block_build_s_ = 0.0;
   bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
   bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
@@ -518,6 +524,40 @@ class PetscSolver final : public SystemSolver {
       check_(MatAssemblyBegin(M, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
       check_(MatAssemblyEnd(M, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
     }
+  }
+
+  /// A multigrid preconditioner's finest level smooths and takes its residual with the current
+  /// operator (B_ once there is one, else A_). PCMG gives that level the outer operator only when
+  /// it is set up, and a kept hierarchy is not: without this the level's 5 products per iteration
+  /// stayed on the AIJ matrix the hierarchy was built with (-ksp_view after a break: the finest
+  /// smoother "mpiaij" beside an "mpibaij" outer operator), and on an older A once A is built anew
+  /// under a kept hierarchy. Pointing the level at a new operator costs one Chebyshev eigenvalue
+  /// estimate (about 10 of its products).
+  void finest_level_on_current_operator(PC pc) {
+    KSP smoother = finest_smoother(pc);
+    if (!smoother) return;
+    Mat op = B_ ? B_ : A_, amat = nullptr, pmat = nullptr;
+    check_(KSPGetOperators(smoother, &amat, &pmat), "KSPGetOperators");
+    if (amat == op && pmat == A_) return;
+    check_(KSPSetOperators(smoother, op, A_), "KSPSetOperators");
+    PetscInt levels = 0;
+    check_(PCMGGetLevels(pc, &levels), "PCMGGetLevels");
+    check_(PCMGSetResidual(pc, levels - 1, PCMGResidualDefault, op), "PCMGSetResidual");
+    ++finest_level_pointings_;
+  }
+
+  /// The smoother of a multigrid's finest level (nullptr: not a multigrid, or a single level,
+  /// which is the coarse solve alone).
+  KSP finest_smoother(PC pc) {
+    PetscBool mg = PETSC_FALSE;
+    check_(PetscObjectTypeCompareAny(reinterpret_cast<PetscObject>(pc), &mg, PCMG, PCGAMG, PCML, ""), "PetscObjectTypeCompareAny");
+    if (!mg) return nullptr;
+    PetscInt levels = 0;
+    check_(PCMGGetLevels(pc, &levels), "PCMGGetLevels");
+    if (levels < 2) return nullptr;
+    KSP smoother = nullptr;
+    check_(PCMGGetSmoother(pc, levels - 1, &smoother), "PCMGGetSmoother");
+    return smoother;
   }
 
   /// A Krylov method's products run on B_ (solver.block_operator); a factorization (preonly) makes none.
@@ -781,6 +821,7 @@ class PetscSolver final : public SystemSolver {
     PC pc = nullptr;
     check_(KSPGetPC(ksp_, &pc), "KSPGetPC");
     check_(PCSetUp(pc), "PCSetUp");  // the preconditioner's setup, timed apart from the iterations
+    finest_level_on_current_operator(pc);
     const double setup = seconds_since(t);
     if (!reuse) {
       ++setups_;
@@ -802,6 +843,20 @@ class PetscSolver final : public SystemSolver {
     t = Clock::now();
     check_(KSPSolve(ksp_, b_, x_), "KSPSolve");
     const double solve = seconds_since(t);
+    // Which matrix the iterations multiplied with, as PETSc holds them: the outer operator, and a
+    // multigrid's finest smoother.
+    Mat outer = nullptr;
+    check_(KSPGetOperators(ksp_, &outer, nullptr), "KSPGetOperators");
+    if (outer == B_ && B_) {
+      ++block_operator_solves_;
+      if (KSP smoother = finest_smoother(pc)) {
+        Mat amat = nullptr;
+        MatType type = nullptr;
+        check_(KSPGetOperators(smoother, &amat, nullptr), "KSPGetOperators");
+        check_(MatGetType(amat, &type), "MatGetType");
+        if (type && std::strstr(type, "baij")) ++finest_level_block_solves_;
+      }
+    }
     solve_s_ += solve;
     c.solve_s += solve;
     PetscInt its = 0;

@@ -117,6 +117,13 @@ TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
     EXPECT_EQ(nb.at("operator"), "baij") << nb.dump();
     EXPECT_EQ(na.at("operator"), "aij") << na.dump();
     EXPECT_EQ(na.at("block_operator_builds").get<int>(), 0) << na.dump();
+    // The kept hierarchy's finest level smooths with the copy too (PCMG hands a level the outer
+    // operator only when it is set up), as PETSc reports that smoother's matrix type.
+    const int block_solves = nb.at("block_operator_solves").get<int>();
+    EXPECT_GE(block_solves, 1) << nb.dump();
+    EXPECT_EQ(nb.at("finest_level_block_solves").get<int>(), block_solves) << nb.dump();
+    EXPECT_GE(nb.at("finest_level_pointings").get<int>(), 1) << nb.dump();
+    EXPECT_EQ(na.at("block_operator_solves").get<int>(), 0) << na.dump();
     // One copy per kept matrix, not one per solve: the matrices built anew and solved once (the
     // cold solve) have none.
     const int builds = nb.at("block_operator_builds").get<int>();
