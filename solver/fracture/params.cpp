@@ -75,6 +75,7 @@ void read_params(const json& d, const Defaults& defaults, double s0_of_G0, Param
   s.dirichlet_scale = so.value("dirichlet_scale", std::string("diagonal")) == "one" ? DirichletScale::one : DirichletScale::diagonal;
   s.rebuild_factor = so.value("rebuild_factor", 3.0);
   s.block_operator = so.value("block_operator", true);
+  s.split_dilatation = so.value("split_dilatation", true);
   s.preconditioner = so.value("preconditioner", std::string("jacobi")) == "ilut" ? Preconditioner::ilut : Preconditioner::jacobi;
   s.tolerance = so.value("tolerance", 1e-10);
   s.max_iterations = static_cast<int>(so.value("max_iterations", 5000.0));
@@ -110,7 +111,7 @@ std::vector<Error> check_params(const json& d, const Params& p, const char* scen
   }
   const json& so = object_or_empty(d, "solver");
   if (p.solver.type != SolverType::petsc)
-    for (const char* key : {"petsc_options", "dirichlet_scale", "rebuild_factor", "block_operator"})
+    for (const char* key : {"petsc_options", "dirichlet_scale", "rebuild_factor", "block_operator", "split_dilatation"})
       if (so.contains(key)) errors.push_back({std::string("/solver/") + key, "applies to solver.type \"petsc\" only"});
   if (p.steps < 1) errors.push_back({"/loading/steps", "must be at least 1"});
   if ((has_G0 || fr.contains("s0")) && !(p.s0 > 0.0)) errors.push_back({"/fracture/s0", "the critical stretch must be positive"});

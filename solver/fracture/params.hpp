@@ -37,6 +37,7 @@ struct SolverParams {
   DirichletScale dirichlet_scale = DirichletScale::diagonal;  // petsc
   double rebuild_factor = 3.0;       // petsc: rebuild the reused preconditioner past this * the cold iterations
   bool block_operator = true;        // petsc: the Krylov products and the fine smoother on a BAIJ copy of A
+  bool split_dilatation = true;      // petsc, with block_operator: a state-based 3D operator applied as L + H G
   UpdateMode update = UpdateMode::woodbury;  // petsc: woodbury when the options factorize, else refactorize
   int update_rank = 600;             // woodbury: most rows changed since the last factorization
   int update_new_rows = 0;           // woodbury: most rows one change may add (0: update_rank / 2)

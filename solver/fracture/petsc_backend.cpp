@@ -254,8 +254,16 @@ class PetscSolver final : public SystemSolver {
       // A matrix kept for a second solve (written in place) takes its block copy: a copy costs
       // about 15 products of A, so a matrix solved once (the cold solve, a switch that builds A
       // anew) is left without one.
-      if (!B_ && !a_built_ && block_operator_wanted()) build_block_operator();
-      check_(KSPSetOperators(ksp_, B_ ? B_ : A_, A_), "KSPSetOperators");
+      // The split operator from the first solve of its rows: the ranks are balanced for its
+      // products, not for A's (whose PD rows hold three times the entries).
+      if (block_operator_wanted() && P_.split_dilatation && K.split.present) {
+        if (!S_) build_split_operator(K.split);
+        if (B_) check_(MatDestroy(&B_), "MatDestroy");
+      } else if (!a_built_ && block_operator_wanted() && !B_) {
+        build_block_operator();
+      }
+      if (S_) set_split_masks(value_of_dof);
+      check_(KSPSetOperators(ksp_, current_operator(), A_), "KSPSetOperators");
       // Factors of an older K do not solve this one (preonly): factorize again at once.
       if (!configuring && factorization_) ++rebuilds_;
       // A hierarchy built for FEM rows alone does not serve the coupled operator the PD seed
@@ -373,11 +381,15 @@ class PetscSolver final : public SystemSolver {
                                                  : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
             {"updates_of_changed_rows", updates_of_changed_rows_},
-            {"operator", block_builds_ > 0 ? "baij" : "aij"},
+            {"operator", split_builds_ > 0 ? "split" : block_builds_ > 0 ? "baij" : "aij"},
+            {"split_operator_builds", split_builds_},
+            {"split_operator_s", split_build_s_},
+            {"split_operator_updates", split_updates_},
+            {"split_operator_solves", split_operator_solves_},
             {"block_operator_builds", block_builds_},
             {"block_operator_s", block_build_s_},
             {"block_operator_solves", block_operator_solves_},
-            {"finest_level_block_solves", finest_level_block_solves_},
+            {"finest_level_on_outer_solves", finest_level_on_outer_solves_},
             {"finest_level_pointings", finest_level_pointings_},
             {"dirichlet_scale", P_.dirichlet_scale == DirichletScale::one ? "one" : "diagonal"}};
   }
@@ -427,9 +439,16 @@ class PetscSolver final : public SystemSolver {
   long long updates_of_changed_rows_ = 0;  // of those, built from K's changed rows alone
   bool a_built_ = false;  // the last build_system built A anew (else wrote into the kept A)
   int block_builds_ = 0;  // B_ built (at the first solve that writes into a kept A)
+  // solver.split_dilatation: the iterations' operator as L + H G (build_split_operator), in place of B_.
+  Mat L_ = nullptr, G_ = nullptr, H_ = nullptr, S_ = nullptr;
+  Vec z_ = nullptr, theta_ = nullptr, free_ = nullptr, dscale_ = nullptr;
+  int split_builds_ = 0;
+  long long split_updates_ = 0;
+  double split_build_s_ = 0.0;
   int finest_level_pointings_ = 0;  // a kept hierarchy's finest level given the current operator
   int block_operator_solves_ = 0;  // solves whose Krylov products ran on B_
-  int finest_level_block_solves_ = 0;  // of those, the ones whose finest smoother's operator was BAIJ too
+  int split_operator_solves_ = 0;  // ... on S_
+  int finest_level_on_outer_solves_ = 0;  // of those, the ones whose finest smoother multiplied with the same operator
   double block_build_s_ = 0.0;
   bool pc_has_pd_rows_ = false;  // the kind of operator the current hierarchy was built for
   bool user_threshold_ = false;  // solver.petsc_options sets -pc_gamg_threshold: it stands
@@ -458,6 +477,7 @@ class PetscSolver final : public SystemSolver {
     if (ksp_) KSPDestroy(&ksp_);
     if (A_) MatDestroy(&A_);
     if (B_) MatDestroy(&B_);
+    release_split();
     for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
     if (to_all_) VecScatterDestroy(&to_all_);
   }
@@ -536,7 +556,7 @@ class PetscSolver final : public SystemSolver {
   void finest_level_on_current_operator(PC pc) {
     KSP smoother = finest_smoother(pc);
     if (!smoother) return;
-    Mat op = B_ ? B_ : A_, amat = nullptr, pmat = nullptr;
+    Mat op = current_operator(), amat = nullptr, pmat = nullptr;
     check_(KSPGetOperators(smoother, &amat, &pmat), "KSPGetOperators");
     if (amat == op && pmat == A_) return;
     check_(KSPSetOperators(smoother, op, A_), "KSPSetOperators");
@@ -573,9 +593,18 @@ class PetscSolver final : public SystemSolver {
   /// their blocks). Its products are A's terms, summed block by block (A's to rounding).
   void build_block_operator() {
     const auto t0 = Clock::now();
+    B_ = block_matrix(rows_.ptr.data(), rows_.cols.data(), rows_.vals.data(), rows_.ptr.size() - 1);
+    ++block_builds_;
+    block_build_s_ += seconds_since(t0);
+  }
+
+  /// The owned rows (CSR with ascending columns, n = the owned dofs, A's layout) as a BAIJ
+  /// matrix, bs = dim, later row updates within its blocks only.
+  template <class Index>
+  Mat block_matrix(const Index* rptr, const Index* rcols, const double* rvals, std::size_t n) {
     const auto bs = static_cast<PetscInt>(dim_);
     const auto ubs = static_cast<std::size_t>(bs);
-    const std::size_t n = rows_.ptr.size() - 1, nb = n / ubs;
+    const std::size_t nb = n / ubs;
     PetscInt M = 0;
     check_(MatGetSize(A_, &M, nullptr), "MatGetSize");
     // The block columns of block row I, ascending, into `blocks` (seen[c] == I: already there).
@@ -583,8 +612,8 @@ class PetscSolver final : public SystemSolver {
     auto block_columns = [&](std::size_t I) {
       blocks.clear();
       for (std::size_t i = I * ubs; i < (I + 1) * ubs; ++i)
-        for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t) {
-          const PetscInt c = rows_.cols[static_cast<std::size_t>(t)] / bs;
+        for (Index t = rptr[i]; t < rptr[i + 1]; ++t) {
+          const PetscInt c = static_cast<PetscInt>(rcols[static_cast<std::size_t>(t)]) / bs;
           if (seen[static_cast<std::size_t>(c)] != static_cast<PetscInt>(I)) {
             seen[static_cast<std::size_t>(c)] = static_cast<PetscInt>(I);
             blocks.push_back(c);
@@ -597,7 +626,7 @@ class PetscSolver final : public SystemSolver {
     PetscInt c0 = 0, c1 = 0;
     check_(MatGetOwnershipRangeColumn(A_, &c0, &c1), "MatGetOwnershipRangeColumn");
     std::vector<PetscInt> bi(nb + 1, 0), bj, d_nnz(nb, 0), o_nnz(nb, 0);
-    bj.reserve(rows_.cols.size() / (ubs * ubs));
+    bj.reserve(static_cast<std::size_t>(rptr[n] - rptr[0]) / (ubs * ubs));
     for (std::size_t I = 0; I < nb; ++I) {
       block_columns(I);
       for (PetscInt c : blocks) ++(c * bs >= c0 && c * bs < c1 ? d_nnz : o_nnz)[I];
@@ -606,15 +635,16 @@ class PetscSolver final : public SystemSolver {
     }
     PetscInt m = 0;
     check_(MatGetLocalSize(A_, &m, nullptr), "MatGetLocalSize");
-    check_(MatCreate(PETSC_COMM_WORLD, &B_), "MatCreate");
-    check_(MatSetSizes(B_, m, m, M, M), "MatSetSizes");
-    check_(MatSetBlockSize(B_, bs), "MatSetBlockSize");
-    check_(MatSetType(B_, MATBAIJ), "MatSetType");
-    check_(MatXAIJSetPreallocation(B_, bs, d_nnz.data(), o_nnz.data(), nullptr, nullptr), "MatXAIJSetPreallocation");
+    Mat B = nullptr;
+    check_(MatCreate(PETSC_COMM_WORLD, &B), "MatCreate");
+    check_(MatSetSizes(B, m, m, M, M), "MatSetSizes");
+    check_(MatSetBlockSize(B, bs), "MatSetBlockSize");
+    check_(MatSetType(B, MATBAIJ), "MatSetType");
+    check_(MatXAIJSetPreallocation(B, bs, d_nnz.data(), o_nnz.data(), nullptr, nullptr), "MatXAIJSetPreallocation");
     // A block row at a time, its blocks column-oriented (v[block][column][row]: PETSc inserts
     // row-oriented blocks only one at a time); row updates after are row-oriented again.
-    check_(MatSetOption(B_, MAT_ROW_ORIENTED, PETSC_FALSE), "MatSetOption");
-    check_(MatSetOption(B_, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");  // every rank sets its own rows
+    check_(MatSetOption(B, MAT_ROW_ORIENTED, PETSC_FALSE), "MatSetOption");
+    check_(MatSetOption(B, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");  // every rank sets its own rows
     std::vector<PetscScalar> bv;
     for (std::size_t I = 0; I < nb; ++I) {
       const PetscInt* b0 = bj.data() + bi[I];
@@ -623,23 +653,133 @@ class PetscSolver final : public SystemSolver {
       for (std::size_t r = 0; r < ubs; ++r) {
         const std::size_t i = I * ubs + r;
         const PetscInt* b = b0;
-        for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t) {
-          const PetscInt col = rows_.cols[static_cast<std::size_t>(t)];
+        for (Index t = rptr[i]; t < rptr[i + 1]; ++t) {
+          const auto col = static_cast<PetscInt>(rcols[static_cast<std::size_t>(t)]);
           while (*b < col / bs) ++b;  // the row's columns ascend, and so do its blocks
           const auto k = static_cast<std::size_t>(b - b0);
-          bv[(k * ubs + static_cast<std::size_t>(col % bs)) * ubs + r] = rows_.vals[static_cast<std::size_t>(t)];
+          bv[(k * ubs + static_cast<std::size_t>(col % bs)) * ubs + r] = rvals[static_cast<std::size_t>(t)];
         }
       }
       const auto row = static_cast<PetscInt>(first_dof_ / ubs + I);
-      check_(MatSetValuesBlocked(B_, 1, &row, nblocks, b0, bv.data(), INSERT_VALUES), "MatSetValuesBlocked");
+      check_(MatSetValuesBlocked(B, 1, &row, nblocks, b0, bv.data(), INSERT_VALUES), "MatSetValuesBlocked");
     }
-    check_(MatAssemblyBegin(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
-    check_(MatAssemblyEnd(B_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
-    check_(MatSetOption(B_, MAT_ROW_ORIENTED, PETSC_TRUE), "MatSetOption");
-    check_(MatSetOption(B_, MAT_NEW_NONZERO_LOCATION_ERR, PETSC_TRUE), "MatSetOption");
-    ++block_builds_;
-    block_build_s_ += seconds_since(t0);
+    check_(MatAssemblyBegin(B, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+    check_(MatAssemblyEnd(B, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    check_(MatSetOption(B, MAT_ROW_ORIENTED, PETSC_TRUE), "MatSetOption");
+    check_(MatSetOption(B, MAT_NEW_NONZERO_LOCATION_ERR, PETSC_TRUE), "MatSetOption");
+    return B;
   }
+
+  /// A scalar AIJ matrix from owned CSR rows (global column indices; m x n local, M x N global).
+  Mat aij_matrix(const std::vector<int>& ptr, const std::vector<int>& cols, const std::vector<double>& vals, PetscInt m, PetscInt n, PetscInt M,
+                 PetscInt N) {
+    const std::vector<PetscInt> p(ptr.begin(), ptr.end()), c(cols.begin(), cols.end());
+    Mat X = nullptr;
+    check_(MatCreate(PETSC_COMM_WORLD, &X), "MatCreate");
+    check_(MatSetSizes(X, m, n, M, N), "MatSetSizes");
+    check_(MatSetType(X, MATAIJ), "MatSetType");
+    check_(MatSeqAIJSetPreallocationCSR(X, p.data(), c.data(), vals.data()), "MatSeqAIJSetPreallocationCSR");
+    check_(MatMPIAIJSetPreallocationCSR(X, p.data(), c.data(), vals.data()), "MatMPIAIJSetPreallocationCSR");
+    check_(MatSetOption(X, MAT_NEW_NONZERO_LOCATION_ERR, PETSC_TRUE), "MatSetOption");
+    check_(MatSetOption(X, MAT_NO_OFF_PROC_ENTRIES, PETSC_TRUE), "MatSetOption");
+    return X;
+  }
+
+  /// The operator of the iterations as K = L + H G (solver.split_dilatation): L in BAIJ, G (the
+  /// dilatation of each node) and H (each row's weights on them) in AIJ, applied by split_mult.
+  /// A state-based PD row's 2 delta reach is H G: its products read the dilatations' terms once
+  /// instead of every row's expansion of them (K's PD rows 37 M non-zeros, L + H + G 12 M on the
+  /// full Brokenshire model).
+  void build_split_operator(const SplitRows& sp) {
+    const auto t0 = Clock::now();
+    const std::size_t n = rows_.ptr.size() - 1;
+    PetscInt M = 0;
+    check_(MatGetSize(A_, &M, nullptr), "MatGetSize");
+    const auto m = static_cast<PetscInt>(n), d = static_cast<PetscInt>(dim_);
+    L_ = block_matrix(sp.l_ptr.data(), sp.l_cols.data(), sp.l_vals.data(), n);
+    G_ = aij_matrix(sp.g_ptr, sp.g_cols, sp.g_vals, m / d, m, M / d, M);
+    H_ = aij_matrix(sp.h_ptr, sp.h_cols, sp.h_vals, m, m / d, M, M / d);
+    for (Mat X : {G_, H_}) {
+      check_(MatAssemblyBegin(X, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+      check_(MatAssemblyEnd(X, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    }
+    check_(MatCreateVecs(G_, nullptr, &theta_), "MatCreateVecs");
+    for (Vec* v : {&z_, &free_, &dscale_}) check_(VecDuplicate(x_, v), "VecDuplicate");
+    check_(MatCreateShell(PETSC_COMM_WORLD, m, m, M, M, this, &S_), "MatCreateShell");
+    check_(MatShellSetOperation(S_, MATOP_MULT, reinterpret_cast<void (*)(void)>(split_mult)), "MatShellSetOperation");
+    ++split_builds_;
+    split_build_s_ += seconds_since(t0);
+  }
+
+  /// y = P (L + H G) P x + D x: P zeroes the prescribed dofs (the system's free rows and columns),
+  /// D holds the prescribed dofs' Dirichlet scale (0 on the free ones): the system A, to rounding.
+  static PetscErrorCode split_mult(Mat S, Vec x, Vec y) {
+    PetscSolver* self = nullptr;
+    PetscCall(MatShellGetContext(S, &self));
+    PetscCall(VecPointwiseMult(self->z_, x, self->free_));
+    PetscCall(MatMult(self->L_, self->z_, y));
+    PetscCall(MatMult(self->G_, self->z_, self->theta_));
+    PetscCall(MatMultAdd(self->H_, self->theta_, y, y));
+    PetscCall(VecPointwiseMult(y, y, self->free_));
+    PetscCall(VecPointwiseMult(self->z_, x, self->dscale_));
+    PetscCall(VecAXPY(y, 1.0, self->z_));
+    return 0;
+  }
+
+  /// P and D of split_mult from the system's constraints and its prescribed rows (s u_i = s v).
+  void set_split_masks(const std::vector<double>& value_of_dof) {
+    PetscScalar *f = nullptr, *s = nullptr;
+    check_(VecGetArray(free_, &f), "VecGetArray");
+    check_(VecGetArray(dscale_, &s), "VecGetArray");
+    for (std::size_t i = 0; i + 1 < rows_.ptr.size(); ++i) {
+      const bool prescribed = !std::isnan(value_of_dof[first_dof_ + i]);
+      f[i] = prescribed ? 0.0 : 1.0;
+      s[i] = prescribed ? rows_.vals[static_cast<std::size_t>(rows_.ptr[i])] : 0.0;
+    }
+    check_(VecRestoreArray(dscale_, &s), "VecRestoreArray");
+    check_(VecRestoreArray(free_, &f), "VecRestoreArray");
+  }
+
+  /// The split rows a break wrote over (sp.changed_nodes) into L_, G_ and H_, whole rows (their
+  /// explicit zeros included): the patterns stand.
+  void write_split_rows(const SplitRows& sp) {
+    const std::size_t d = static_cast<std::size_t>(dim_);
+    auto put = [&](Mat X, PetscInt row, const std::vector<int>& ptr, const std::vector<int>& cols, const std::vector<double>& vals, std::size_t i) {
+      const auto b = static_cast<std::size_t>(ptr[i]);
+      const auto len = static_cast<PetscInt>(ptr[i + 1] - ptr[i]);
+      const std::vector<PetscInt> c(cols.begin() + static_cast<std::ptrdiff_t>(b), cols.begin() + static_cast<std::ptrdiff_t>(b) + len);
+      check_(MatSetValues(X, 1, &row, len, c.data(), vals.data() + b, INSERT_VALUES), "MatSetValues");
+    };
+    for (std::size_t i : sp.changed_nodes) {
+      for (std::size_t r = 0; r < d; ++r) {
+        const auto row = static_cast<PetscInt>(first_dof_ + d * i + r);
+        put(L_, row, sp.l_ptr, sp.l_cols, sp.l_vals, d * i + r);
+        put(H_, row, sp.h_ptr, sp.h_cols, sp.h_vals, d * i + r);
+      }
+      put(G_, static_cast<PetscInt>(first_dof_ / d + i), sp.g_ptr, sp.g_cols, sp.g_vals, i);
+    }
+    for (Mat X : {L_, G_, H_}) {
+      check_(MatAssemblyBegin(X, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+      check_(MatAssemblyEnd(X, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    }
+    ++split_updates_;
+  }
+
+  /// A kept split operator follows K written in place: its rows too, or it goes (built again at
+  /// the solve) when K's split was assembled anew.
+  void follow_split(const OwnedRows& K) {
+    if (!S_) return;
+    if (K.split.present && K.split.kept_pattern) write_split_rows(K.split);
+    else release_split();
+  }
+
+  void release_split() {
+    for (Mat* X : {&S_, &L_, &G_, &H_}) if (*X) MatDestroy(X);
+    for (Vec* v : {&z_, &theta_, &free_, &dscale_}) if (*v) VecDestroy(v);
+  }
+
+  /// The iterations' operator: the split one, else the block copy, else A.
+  Mat current_operator() const { return S_ ? S_ : B_ ? B_ : A_; }
 
   /// The constraints are those of the last system (the same dofs prescribed to the same values).
   bool same_constraints(const std::vector<double>& value_of_dof) const {
@@ -681,6 +821,7 @@ class PetscSolver final : public SystemSolver {
         rhs_[i] = part_rhs[k];
       }
       assemble_updates();
+      follow_split(K);
       ++updates_in_place_;
       ++updates_of_changed_rows_;
       write_vectors(rhs_, value_of_dof, u, n, N);
@@ -712,6 +853,7 @@ class PetscSolver final : public SystemSolver {
     if (keep) {
       for (std::size_t i = 0; i < n; ++i) write_row(i, cols.data() + ptr[i], vals.data() + ptr[i], ptr[i + 1] - ptr[i]);
       assemble_updates();
+      follow_split(K);
       ++updates_in_place_;
       write_vectors(rhs_, value_of_dof, u, n, N);
       return;
@@ -720,6 +862,7 @@ class PetscSolver final : public SystemSolver {
     a_built_ = true;
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
     if (B_) check_(MatDestroy(&B_), "MatDestroy");  // copied again once the new A is kept
+    release_split();
     check_(MatCreate(PETSC_COMM_WORLD, &A_), "MatCreate");
     check_(MatSetSizes(A_, static_cast<PetscInt>(n), static_cast<PetscInt>(n), static_cast<PetscInt>(N), static_cast<PetscInt>(N)), "MatSetSizes");
     check_(MatSetBlockSize(A_, dim_), "MatSetBlockSize");
@@ -847,14 +990,12 @@ class PetscSolver final : public SystemSolver {
     // multigrid's finest smoother.
     Mat outer = nullptr;
     check_(KSPGetOperators(ksp_, &outer, nullptr), "KSPGetOperators");
-    if (outer == B_ && B_) {
-      ++block_operator_solves_;
+    if (outer != A_) {
+      ++(outer == S_ ? split_operator_solves_ : block_operator_solves_);
       if (KSP smoother = finest_smoother(pc)) {
         Mat amat = nullptr;
-        MatType type = nullptr;
         check_(KSPGetOperators(smoother, &amat, nullptr), "KSPGetOperators");
-        check_(MatGetType(amat, &type), "MatGetType");
-        if (type && std::strstr(type, "baij")) ++finest_level_block_solves_;
+        if (amat == outer) ++finest_level_on_outer_solves_;
       }
     }
     solve_s_ += solve;

@@ -18,6 +18,26 @@
 
 namespace ccmpd::fracture {
 
+/// The same owned rows split as K = L + H G, for a model whose rows offer it (assemble_row_split:
+/// the 3D state-based model). G's row k is the dilatation theta_k = G_k u of node k, H holds each
+/// row's weights on the dilatations, L the rest (FEM blocks, PD pair terms). A state-based PD row
+/// reaches 2 delta only through H G; L and G reach delta. CSR with ascending columns: L and H
+/// rows are the owned dofs (as OwnedRows), G rows the owned nodes; H's columns are node indices.
+struct SplitRows {
+  bool present = false;
+  std::vector<int> l_ptr{0}, l_cols;
+  std::vector<double> l_vals;
+  std::vector<int> h_ptr{0}, h_cols;
+  std::vector<double> h_vals;
+  std::vector<int> g_ptr{0}, g_cols;
+  std::vector<double> g_vals;
+  // The same ptr and cols as at the last solve, written over in place: only the rows of the
+  // nodes in `changed_nodes` (ascending, local) may hold other values (explicit zeros where a
+  // term vanished).
+  bool kept_pattern = false;
+  std::vector<std::size_t> changed_nodes;
+};
+
 /// The rows of K (unconstrained, full dof numbering) of the nodes this rank owns, as CSR with
 /// ascending columns: row i is dof first_dof + i.
 struct OwnedRows {
@@ -31,6 +51,7 @@ struct OwnedRows {
   std::vector<int> cols;
   std::vector<double> vals;
   std::vector<int> vacant;  // per row: its explicit zeros (entries of vanished terms)
+  SplitRows split;          // the same rows as L + H G, when the driver builds them (solver.split_dilatation)
   std::size_t rows() const { return ptr.size() - 1; }
   /// The entries less the explicit zeros.
   long long nonzeros() const {

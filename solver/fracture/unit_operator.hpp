@@ -220,6 +220,13 @@ class UnitOperator {
   std::optional<std::vector<std::size_t>> balanced_split(std::size_t n, std::size_t p0, std::size_t p1);
   /// The largest rank's non-zeros over the mean, from every rank's owned rows (collective).
   double owned_rows_share() const;
+  /// What this rank's products read: the entries of its split rows when there are (L, H, G),
+  /// else of its rows of K.
+  double rows_weight() const {
+    const SplitRows& sp = rows_.split;
+    if (sp.present) return static_cast<double>(sp.l_cols.size() + sp.h_cols.size() + sp.g_cols.size());
+    return static_cast<double>(rows_.nonzeros());
+  }
   static constexpr double kMaxRowShare = 1.2;
   double row_share_ = 1.0;  // the largest rank's non-zeros over the mean, at the last solve
 
@@ -275,16 +282,129 @@ void assemble_owned_rows(const Model& m, std::size_t p0, std::size_t p1, OwnedRo
   }
 }
 
+/// Does the model split its rows as L + H G (assemble_row_split, dilatation_terms)?
+template <class Model>
+constexpr bool splits_rows = requires { typename Model::Weight; typename Model::Term; };
+
+/// Node p's rows of L and H and its row of G (G_k: the dilatation theta_p), each as (column, value)
+/// in ascending columns: L over dofs, H over nodes, G over dofs.
+template <class Model, class Block>
+struct SplitNodeRows {
+  static constexpr std::size_t dim = Model::dim;
+  std::vector<Block> local;
+  std::vector<typename Model::Weight> weights;
+  std::vector<typename Model::Term> terms;
+  void compute(const Model& m, std::size_t p) {
+    assemble_row_split(m, p, local, weights);
+    // theta_p enters only PD rows: its own and its family's (H's columns); G holds no other row.
+    terms.clear();
+    bool used = m.kind[p] == NodeKind::pd;
+    if (const long row = m.bond_row(p); row >= 0)
+      for (std::size_t s = 0; s < m.S() && !used; ++s)
+        if (const long q = m.neighbour(p, s); q >= 0) used = m.kind[static_cast<std::size_t>(q)] == NodeKind::pd;
+    if (used) dilatation_terms(m, p, terms);
+  }
+  std::size_t l_entries() const { return dim * local.size(); }
+  template <class Each>
+  void l_row(std::size_t r, Each&& each) const {
+    for (const Block& b : local)
+      for (std::size_t t = 0; t < dim; ++t) each(static_cast<int>(dim * b.q + t), b.b[dim * r + t]);
+  }
+  template <class Each>
+  void h_row(std::size_t r, Each&& each) const {
+    for (const auto& w : weights) each(static_cast<int>(w.k), w.a[r]);
+  }
+  template <class Each>
+  void g_row(Each&& each) const {
+    for (const auto& e : terms)
+      for (std::size_t t = 0; t < dim; ++t) each(static_cast<int>(dim * e.l + t), e.g[t]);
+  }
+};
+
+/// The rows of nodes [p0, p1) as L + H G (SplitRows), from the model's laws.
+template <class Model, class Block>
+void assemble_owned_split(const Model& m, std::size_t p0, std::size_t p1, SplitRows& out) {
+  constexpr std::size_t dim = Model::dim;
+  out = SplitRows{};
+  out.present = true;
+  SplitNodeRows<Model, Block> rows;
+  for (std::size_t p = p0; p < p1; ++p) {
+    rows.compute(m, p);
+    for (std::size_t r = 0; r < dim; ++r) {
+      rows.l_row(r, [&](int c, double v) {
+        out.l_cols.push_back(c);
+        out.l_vals.push_back(v);
+      });
+      out.l_ptr.push_back(static_cast<int>(out.l_cols.size()));
+      rows.h_row(r, [&](int c, double v) {
+        out.h_cols.push_back(c);
+        out.h_vals.push_back(v);
+      });
+      out.h_ptr.push_back(static_cast<int>(out.h_cols.size()));
+    }
+    rows.g_row([&](int c, double v) {
+      out.g_cols.push_back(c);
+      out.g_vals.push_back(v);
+    });
+    out.g_ptr.push_back(static_cast<int>(out.g_cols.size()));
+  }
+}
+
+/// Writes row (c, v) over the kept CSR row [ptr[i], ptr[i+1]) when its columns are among the kept
+/// ones (the others become explicit zeros); false, with nothing written, else.
+template <class Row>
+bool write_row_over(std::vector<int>& ptr, std::vector<int>& cols, std::vector<double>& vals, std::size_t i, const Row& row) {
+  const auto b = static_cast<std::size_t>(ptr[i]), e = static_cast<std::size_t>(ptr[i + 1]);
+  std::size_t pos = b;
+  bool fits = true;
+  row([&](int c, double) {
+    while (pos < e && cols[pos] < c) ++pos;
+    if (pos == e || cols[pos] != c) fits = false;
+  });
+  if (!fits) return false;
+  std::fill(vals.begin() + static_cast<std::ptrdiff_t>(b), vals.begin() + static_cast<std::ptrdiff_t>(e), 0.0);
+  pos = b;
+  row([&](int c, double v) {
+    while (cols[pos] != c) ++pos;
+    vals[pos] = v;
+  });
+  return true;
+}
+
+/// The split rows of the marked nodes of [p0, p1) computed again and written over `split` in
+/// place (a break keeps every row within its columns); false when a row reaches a new column (a
+/// node switched to PD), with `split` then to be assembled anew.
+template <class Model, class Block>
+bool refresh_split_in_place(const Model& m, const std::vector<std::uint8_t>& mark, std::size_t p0, std::size_t p1, SplitRows& split) {
+  constexpr std::size_t dim = Model::dim;
+  split.changed_nodes.clear();
+  SplitNodeRows<Model, Block> rows;
+  for (std::size_t p = p0; p < p1; ++p) {
+    if (mark[p] == 0) continue;
+    rows.compute(m, p);
+    const std::size_t i = p - p0;
+    for (std::size_t r = 0; r < dim; ++r) {
+      if (!write_row_over(split.l_ptr, split.l_cols, split.l_vals, dim * i + r, [&](auto&& each) { rows.l_row(r, each); })) return false;
+      if (!write_row_over(split.h_ptr, split.h_cols, split.h_vals, dim * i + r, [&](auto&& each) { rows.h_row(r, each); })) return false;
+    }
+    if (!write_row_over(split.g_ptr, split.g_cols, split.g_vals, i, [&](auto&& each) { rows.g_row(each); })) return false;
+    split.changed_nodes.push_back(i);
+  }
+  return true;
+}
+
 template <class Model, class Block>
 std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const Model& model, const std::vector<DofConstraint>& bc,
                                                                            double fraction, SolveCounters& c) {
   const std::size_t n = model.nodes(), ndofs = dim * n;
   auto [p0, p1] = system_->owned_nodes(n);
   auto t = Clock::now();
+  std::vector<std::uint8_t> mark;
   if (rows_.rows() == dim * (p1 - p0) && rows_.first_dof == dim * p0 && alive_seen_.size() == model.alive.size()) {
     // Only the rows a change reaches are computed again from the laws: written over the last rows
     // when they keep within their columns (a break), else into new arrays with the others copied.
-    const RefreshedRows<Model, Block> refreshed(model, changed_nodes(model), p0, p1, rows_.ptr.data());
+    mark = changed_nodes(model);
+    const RefreshedRows<Model, Block> refreshed(model, mark, p0, p1, rows_.ptr.data());
     c.rows_recomputed += static_cast<long long>(refreshed.rows_recomputed());
     rows_.kept_pattern = refreshed.write_in_place(rows_);
     if (!rows_.kept_pattern) {
@@ -305,12 +425,29 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   }
   alive_seen_ = model.alive;
   kind_seen_ = model.kind;
+  rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
+  // The PD rows as L + H G for the backend's products (with PD rows only: FEM rows gain nothing).
+  auto split_rows = [&](bool refresh) {
+    if constexpr (splits_rows<Model>) {
+      const auto ts = Clock::now();
+      if (!(P_.split_dilatation && P_.block_operator && rows_.has_pd_rows)) {
+        rows_.split = SplitRows{};
+      } else {
+        const bool same_nodes = refresh && rows_.split.present && rows_.split.g_ptr.size() == p1 - p0 + 1 && !mark.empty();
+        rows_.split.kept_pattern = same_nodes && rows_.kept_pattern && refresh_split_in_place<Model, Block>(model, mark, p0, p1, rows_.split);
+        if (!rows_.split.kept_pattern) assemble_owned_split<Model, Block>(model, p0, p1, rows_.split);
+      }
+      c.rows_s += seconds_since(ts);
+    }
+  };
+  split_rows(true);
   if (auto bounds = balanced_split(n, p0, p1)) {
     system_->split_nodes(std::move(*bounds));
     std::tie(p0, p1) = system_->owned_nodes(n);
     t = Clock::now();
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
     c.assemble_s += seconds_since(t);
+    split_rows(false);
     row_share_ = owned_rows_share();
   }
   t = Clock::now();
@@ -328,7 +465,6 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   }
   nnz_ = system_->sum(rows_.nonzeros());
   c.reduce_s += seconds_since(t);
-  rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
   if (auto e = system_->solve(rows_, value_of_dof_, coords, x, fraction, c, last)) return e;
   u = std::move(x);
@@ -355,7 +491,7 @@ void UnitOperator<Model, Block>::finish(const std::vector<double>& x, std::size_
 template <class Model, class Block>
 double UnitOperator<Model, Block>::owned_rows_share() const {
   std::vector<double> load(static_cast<std::size_t>(system_->ranks()), 0.0);
-  load[static_cast<std::size_t>(system_->rank())] = static_cast<double>(rows_.nonzeros());
+  load[static_cast<std::size_t>(system_->rank())] = rows_weight();
   return largest_share(system_->sum(load));
 }
 
@@ -366,10 +502,18 @@ std::optional<std::vector<std::size_t>> UnitOperator<Model, Block>::balanced_spl
   // Collective: every rank takes the same decision from the same sums.
   row_share_ = owned_rows_share();
   if (!(row_share_ > kMaxRowShare)) return std::nullopt;
-  // The non-zeros of each node's rows, on every rank (one entry per node, at its first dof).
+  // The non-zeros of each node's rows, on every rank (one entry per node, at its first dof): the
+  // entries its products read (L, H and G's when the rows are split).
   std::vector<double> mine(rows_.rows(), 0.0);
+  const SplitRows& sp = rows_.split;
   for (std::size_t p = p0; p < p1; ++p) {
     const std::size_t r0 = dim * (p - p0);
+    if (sp.present) {
+      for (std::size_t a = 0; a < dim; ++a)
+        mine[r0] += static_cast<double>(sp.l_ptr[r0 + a + 1] - sp.l_ptr[r0 + a] + sp.h_ptr[r0 + a + 1] - sp.h_ptr[r0 + a]);
+      mine[r0] += static_cast<double>(sp.g_ptr[p - p0 + 1] - sp.g_ptr[p - p0]);
+      continue;
+    }
     for (std::size_t a = 0; a < dim; ++a) mine[r0] += static_cast<double>(rows_.ptr[r0 + a + 1] - rows_.ptr[r0 + a] - rows_.vacant[r0 + a]);
   }
   const std::vector<double> per_dof = system_->all_gather(mine, dim * n);

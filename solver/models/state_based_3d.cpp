@@ -224,35 +224,36 @@ void visit_fem_row(const Model& m, std::size_t p, Sink&& sink) {
       }
 }
 
+// theta_k = sum_l g_kl . (u_l - u_k), g_kl = (3/m_k) omega |xi_kl| V M_kl, over k's alive bonds:
+// each(l, g, M) for every neighbour l (the term g M), then each(k, 1, -sum g M) for k itself.
+template <class Each>
+void visit_dilatation(const Model& m, std::size_t k, Each&& each) {
+  const std::size_t S = m.S();
+  const auto ck = static_cast<std::size_t>(m.core(k));
+  const double mk = m.mvol[ck];
+  if (mk <= 0.0) return;
+  std::array<double, 3> gs{0, 0, 0};
+  for (std::size_t s = 0; s < S; ++s) {
+    if (m.alive[ck * S + s] == 0) continue;
+    const auto l = static_cast<std::size_t>(m.neighbour(k, s));
+    const double g = 3.0 / mk * m.omega * m.stencil.r[s] * m.V;
+    const auto& M = m.stencil.M[s];
+    each(l, g, M);
+    for (std::size_t t = 0; t < 3; ++t) gs[t] += g * M[t];
+  }
+  const std::array<double, 3> minus{-gs[0], -gs[1], -gs[2]};
+  each(k, 1.0, minus);
+}
+
 // PD row of node i: F_i = -sum_j w [15 mu (1/m_i + 1/m_j) e_ij + c1 |xi| (theta_i/m_i + theta_j/m_j)] M_ij
-// with w = omega V_i V_j and c1 = 3 kappa - 5 mu (t_ij + t_ji of the header, expanded);
-// theta_k = sum_l g_kl . (u_l - u_k), g_kl = (3/m_k) omega |xi_kl| V M_kl.
-template <class Sink>
-void visit_pd_row(const Model& m, std::size_t i, Sink&& sink) {
+// with w = omega V_i V_j and c1 = 3 kappa - 5 mu (t_ij + t_ji of the header, expanded). The pair
+// terms go to sink(j, block); the dilatation terms to theta(k, a): F_i += a theta_k, a 3-vector,
+// for k = each alive neighbour j and i itself (visit_dilatation gives theta_k).
+template <class Sink, class Theta>
+void visit_pd_row(const Model& m, std::size_t i, Sink&& sink, Theta&& theta) {
   const std::size_t S = m.S();
   const double c1 = 3.0 * m.kappa - 5.0 * m.mu;
   const double w = m.omega * m.V * m.V;
-  auto theta_terms = [&](std::size_t k, const std::array<double, 3>& a) {
-    const auto ck = static_cast<std::size_t>(m.core(k));
-    const double mk = m.mvol[ck];
-    if (mk <= 0.0) return;
-    std::array<double, 3> gs{0, 0, 0};
-    for (std::size_t s = 0; s < S; ++s) {
-      if (m.alive[ck * S + s] == 0) continue;
-      const auto l = static_cast<std::size_t>(m.neighbour(k, s));
-      const double g = 3.0 / mk * m.omega * m.stencil.r[s] * m.V;
-      const auto& M = m.stencil.M[s];
-      Block blk;
-      for (std::size_t r = 0; r < 3; ++r)
-        for (std::size_t t = 0; t < 3; ++t) blk[3 * r + t] = a[r] * g * M[t];
-      sink(l, blk);
-      for (std::size_t t = 0; t < 3; ++t) gs[t] += g * M[t];
-    }
-    Block blk;
-    for (std::size_t r = 0; r < 3; ++r)
-      for (std::size_t t = 0; t < 3; ++t) blk[3 * r + t] = -a[r] * gs[t];
-    sink(k, blk);
-  };
   const auto ci = static_cast<std::size_t>(m.core(i));
   const double mi = m.mvol[ci];
   std::array<double, 3> ai{0, 0, 0};
@@ -276,10 +277,23 @@ void visit_pd_row(const Model& m, std::size_t i, Sink&& sink) {
       ai[a] -= w * c1 * r * M[a] / mi;
       aj[a] = -w * c1 * r * M[a] / mj;
     }
-    theta_terms(j, aj);  // theta_j over j's own family
+    theta(j, aj);  // theta_j over j's own family
   }
   sink(i, diag);
-  theta_terms(i, ai);
+  theta(i, ai);
+}
+
+// The PD row with its dilatation terms expanded into blocks: a theta_k = sum_l (a (x) g M) u_l.
+template <class Sink>
+void visit_pd_row(const Model& m, std::size_t i, Sink&& sink) {
+  visit_pd_row(m, i, sink, [&](std::size_t k, const std::array<double, 3>& a) {
+    visit_dilatation(m, k, [&](std::size_t l, double g, const std::array<double, 3>& M) {
+      Block blk;
+      for (std::size_t r = 0; r < 3; ++r)
+        for (std::size_t t = 0; t < 3; ++t) blk[3 * r + t] = a[r] * g * M[t];
+      sink(l, blk);
+    });
+  });
 }
 
 template <class Sink>
@@ -294,6 +308,26 @@ void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row) {
   BlockRowAccumulator<RowBlock> acc(row);
   visit_row(m, p, [&](std::size_t q, const Block& b) { acc.add(q, b); });
   acc.finish();
+}
+
+void assemble_row_split(const Model& m, std::size_t p, std::vector<RowBlock>& local, std::vector<DilatationWeight>& weights) {
+  weights.clear();
+  BlockRowAccumulator<RowBlock> acc(local);
+  auto sink = [&](std::size_t q, const Block& b) { acc.add(q, b); };
+  if (fem_term_enters_row(m.kind[p])) visit_fem_row(m, p, sink);
+  if (pd_term_enters_row(m.kind[p]) && m.weighted_volume(p) > 0.0)
+    visit_pd_row(m, p, sink, [&](std::size_t k, const std::array<double, 3>& a) { weights.push_back({k, a}); });
+  acc.finish();
+  std::sort(weights.begin(), weights.end(), [](const DilatationWeight& x, const DilatationWeight& y) { return x.k < y.k; });
+}
+
+void dilatation_terms(const Model& m, std::size_t k, std::vector<DilatationTerm>& terms) {
+  terms.clear();
+  if (m.core(k) < 0) return;
+  visit_dilatation(m, k, [&](std::size_t l, double g, const std::array<double, 3>& M) {
+    terms.push_back({l, {g * M[0], g * M[1], g * M[2]}});
+  });
+  std::sort(terms.begin(), terms.end(), [](const DilatationTerm& x, const DilatationTerm& y) { return x.l < y.l; });
 }
 
 std::vector<double> reactions_from_laws(const Model& m, const std::vector<double>& u) {

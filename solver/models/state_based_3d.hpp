@@ -51,9 +51,23 @@ struct Stencil {
 };
 Stencil make_stencil(double delta, double dx);
 
+/// Node p's rows depend on the dilatation theta_k through the 3-vector a: F_p += a theta_k.
+struct DilatationWeight {
+  std::size_t k;
+  std::array<double, 3> a;
+};
+/// One term of a dilatation: theta_k += g . u_l (g a 3-vector over l's dofs).
+struct DilatationTerm {
+  std::size_t l;
+  std::array<double, 3> g;
+};
+
 /// The coupled 3D model: Hex8 FEM rows, LPS PD rows, bonds on the uniform core of the mesh.
 struct Model {
   static constexpr std::size_t dim = 3;
+  // Its rows split as L + H G (assemble_row_split, dilatation_terms).
+  using Weight = DilatationWeight;
+  using Term = DilatationTerm;
   mesh3d::HexMesh mesh;
   double E = 1.0, nu = 0.25, delta = 1.0, omega = 1.0;
   double kappa = 0.0, mu = 0.0, V = 1.0;     // V = dx^3 (full volumes)
@@ -116,6 +130,16 @@ struct RowBlock {
 void assemble_row(const Model& m, std::size_t p, std::vector<RowBlock>& row);
 /// The coupled stiffness K (F = K u, 3 dofs per mesh node), CSR written row by row.
 CsrMatrix assemble(const Model& m);
+
+/// Node p's three rows split as K = L + H G, the PD rows' dilatation terms kept apart (they bring
+/// the 2 delta reach of a state-based row: 2/3 of its entries on the full Brokenshire model).
+/// `local`: the blocks of L (the FEM blocks and the PD pair terms, ascending q, duplicates summed);
+/// `weights`: H, the row's weights on the dilatations (ascending k; empty for a FEM row). With G's
+/// rows from dilatation_terms, L + H G is assemble_row's K to rounding.
+void assemble_row_split(const Model& m, std::size_t p, std::vector<RowBlock>& local, std::vector<DilatationWeight>& weights);
+/// theta_k as terms over the displacements: G's row k (ascending l, k's own term included);
+/// empty outside the core or where m_k = 0.
+void dilatation_terms(const Model& m, std::size_t k, std::vector<DilatationTerm>& terms);
 
 /// Strain energy density W of core node p from the laws (alive bonds).
 double node_energy_density(const Model& m, const std::vector<double>& u, std::size_t p);

@@ -101,13 +101,23 @@ done
 # Rows balanced by weight: the PD rows (many times a FEM row's non-zeros, numbered together) made
 # an equal count of nodes per rank uneven; on 2 ranks the nodes are split again by non-zeros once
 # the PD zone appears, and the largest rank ends within 1.2 of the mean (one rank: no split).
-python3 - "$tmp/bt_petsc1.out" "$tmp/bt_petsc2.out" <<'PY'
+# The weights are the entries the products read: K's rows with the BAIJ copy
+# (split_dilatation false), L + H + G's with the split rows, where a PD row weighs about a third
+# as much (the default run above: within 1.2 as well, split or not).
+with_solver "$src/tests/specs/brokenshire_tiny.json" '{"type":"petsc","split_dilatation":false}' "$tmp/bt_baij.json"
+for n in 1 2; do
+  "${mpi[@]}" -n "$n" "$ccmpd" run -q "$tmp/bt_baij.json" > "$tmp/bt_baij$n.out"
+  compare "$tmp/bt_direct.out" "$tmp/bt_baij$n.out" F_A F_B F_C F_D
+done
+python3 - "$tmp/bt_baij1.out" "$tmp/bt_baij2.out" "$tmp/bt_petsc2.out" <<'PY'
 import json, sys
-one, two = (json.load(open(f))["numerics"] for f in sys.argv[1:])
+one, two, split = (json.load(open(f))["numerics"] for f in sys.argv[1:])
 assert one["rank_splits"] == 0 and one["row_share"] == 1.0, one
 assert two["rank_splits"] >= 1, two
 assert 1.0 <= two["row_share"] <= 1.2, two
-print(f"  rows by weight on 2 ranks: {two['rank_splits']} split(s), largest rank's non-zeros {two['row_share']:.3f} x the mean")
+assert split["operator"] == "split" and 1.0 <= split["row_share"] <= 1.2, split
+print(f"  rows by weight on 2 ranks: {two['rank_splits']} split(s), largest rank's non-zeros {two['row_share']:.3f} x the mean; "
+      f"split rows: {split['rank_splits']} split(s), {split['row_share']:.3f}")
 PY
 
 # The e_r-controlled switching (its column sums are added over the ranks) on 2 ranks: the same

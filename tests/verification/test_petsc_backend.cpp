@@ -99,38 +99,55 @@ TEST(PetscBackend, ABreakWithinThePatternIsWrittenIntoTheKeptMatrix) {
 }
 TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
   // solver.block_operator (default): once a matrix is kept for a second solve (a break written in
-  // place), the iterations' products and the finest smoother's run on a BAIJ copy of it, updated
-  // in place with it; GAMG's hierarchy stays built from the AIJ matrix. The same terms summed in
-  // another grouping: the run is the AIJ run's to rounding, iteration for iteration. A 2D (bs 2)
-  // and a 3D (bs 3) crack run; the 3D seed zone is wide enough that its breaks switch no node.
+  // place), the iterations' products and the finest smoother's run on a copy of it, updated in
+  // place with it; GAMG's hierarchy stays built from the AIJ matrix. The copy is BAIJ, or for the
+  // 3D state-based rows L + H G (solver.split_dilatation, default; false: BAIJ). The same terms
+  // summed in another grouping: the run is the AIJ run's to rounding, iteration for iteration. A
+  // 2D (bs 2) and a 3D (bs 3) crack run; the 3D seed zone is wide enough that its breaks switch no node.
   auto tiny = load_json("tests/specs/brokenshire_tiny.json");
   tiny["fracture"]["seed_radius"] = 0.05;
-  for (const auto& doc : {load_json("jobs/three_point_bending/coarse.json"), tiny}) {
-    SCOPED_TRACE(doc.at("scene").get<std::string>());
-    const Result block = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}})));
-    const Result aij = run_or_fail(parse_or_fail(with_solver(doc, {{"type", "petsc"}, {"block_operator", false}})));
+  struct Case {
+    nlohmann::json doc;
+    nlohmann::json solver;
+    std::string op;
+  };
+  const std::vector<Case> cases = {{load_json("jobs/three_point_bending/coarse.json"), {{"type", "petsc"}}, "baij"},
+                                   {tiny, {{"type", "petsc"}}, "split"},
+                                   {tiny, {{"type", "petsc"}, {"split_dilatation", false}}, "baij"}};
+  for (const auto& k : cases) {
+    SCOPED_TRACE(k.doc.at("scene").get<std::string>() + " " + k.solver.dump());
+    const Result block = run_or_fail(parse_or_fail(with_solver(k.doc, k.solver)));
+    const Result aij = run_or_fail(parse_or_fail(with_solver(k.doc, {{"type", "petsc"}, {"block_operator", false}})));
     const double worst = expect_same_load_path(block, aij, {"F_A", "F_B", "F_C"}, 1e-10);
     EXPECT_LT(worst, 1e-10);
     EXPECT_EQ(block.extra.at("solver").at("iterations"), aij.extra.at("solver").at("iterations"));
     const auto& nb = block.extra.at("numerics");
     const auto& na = aij.extra.at("numerics");
-    EXPECT_EQ(nb.at("operator"), "baij") << nb.dump();
+    EXPECT_EQ(nb.at("operator"), k.op) << nb.dump();
     EXPECT_EQ(na.at("operator"), "aij") << na.dump();
     EXPECT_EQ(na.at("block_operator_builds").get<int>(), 0) << na.dump();
     // The kept hierarchy's finest level smooths with the copy too (PCMG hands a level the outer
-    // operator only when it is set up), as PETSc reports that smoother's matrix type.
-    const int block_solves = nb.at("block_operator_solves").get<int>();
-    EXPECT_GE(block_solves, 1) << nb.dump();
-    EXPECT_EQ(nb.at("finest_level_block_solves").get<int>(), block_solves) << nb.dump();
-    EXPECT_GE(nb.at("finest_level_pointings").get<int>(), 1) << nb.dump();
-    EXPECT_EQ(na.at("block_operator_solves").get<int>(), 0) << na.dump();
+    // operator only when it is set up): PETSc's smoother holds the outer operator.
+    const int copy_solves = nb.at("block_operator_solves").get<int>() + nb.at("split_operator_solves").get<int>();
+    EXPECT_GE(copy_solves, 1) << nb.dump();
+    EXPECT_EQ(nb.at(k.op == "split" ? "split_operator_solves" : "block_operator_solves").get<int>(), copy_solves) << nb.dump();
+    EXPECT_EQ(nb.at("finest_level_on_outer_solves").get<int>(), copy_solves) << nb.dump();
+    // A BAIJ copy comes after its hierarchy (at the first kept matrix): the level is pointed at it.
+    // The split copy comes with its rows' first solve, where the new hierarchy is built on it.
+    if (k.op == "baij") {
+      EXPECT_GE(nb.at("finest_level_pointings").get<int>(), 1) << nb.dump();
+    }
+    EXPECT_EQ(na.at("block_operator_solves").get<int>() + na.at("split_operator_solves").get<int>(), 0) << na.dump();
     // One copy per kept matrix, not one per solve: the matrices built anew and solved once (the
-    // cold solve) have none.
-    const int builds = nb.at("block_operator_builds").get<int>();
+    // cold solve) have none; a split copy follows the breaks in place.
+    const int builds = nb.at(k.op == "split" ? "split_operator_builds" : "block_operator_builds").get<int>();
     const int in_place = nb.at("updates_in_place").get<int>();
     EXPECT_GE(builds, 1) << nb.dump();
     EXPECT_LT(builds, in_place + 1) << nb.dump();
     EXPECT_LT(builds, static_cast<int>(block.extra.at("solve_log").size()) - 1) << nb.dump();
+    if (k.op == "split") {
+      EXPECT_GT(nb.at("split_operator_updates").get<int>(), 0) << nb.dump();
+    }
   }
 }
 

@@ -164,6 +164,69 @@ TEST(StateBased3d, TangentMatchesLawsAndFiniteDifferences) {
   }
 }
 
+TEST(StateBased3d, RowsSplitIntoPairTermsAndDilatationWeights) {
+  // K = L + H G: assemble_row_split's pair blocks (L) and weights on the dilatations (H), with
+  // dilatation_terms (G), give K u to rounding; the dilatations are the law's; L of a PD row
+  // stays within delta and H holds one weight per alive neighbour and the node itself.
+  Model model = coupled_model();
+  const std::size_t p0 = model.mesh.index(model.mesh.core_lo[0] + 7, model.mesh.core_lo[1] + 7, model.mesh.core_lo[2] + 7);
+  for (std::size_t s = 0; s < model.S(); s += 5) model.cut(p0, s);
+  const std::size_t n = model.nodes();
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> U(-1e-4, 1e-4);
+  std::vector<double> u(3 * n);
+  for (auto& v : u) v = U(rng);
+  std::vector<double> theta(n, 0.0);
+  std::vector<DilatationTerm> terms;
+  for (std::size_t k = 0; k < n; ++k) {
+    dilatation_terms(model, k, terms);
+    for (const auto& t : terms)
+      for (std::size_t c = 0; c < 3; ++c) theta[k] += t.g[c] * u[3 * t.l + c];
+  }
+  double theta_diff = 0, theta_top = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    theta_diff = std::fmax(theta_diff, std::fabs(theta[k] - dilatation(model, u, k)));
+    theta_top = std::fmax(theta_top, std::fabs(theta[k]));
+  }
+  EXPECT_GT(theta_top, 0.0);
+  EXPECT_LT(theta_diff, 1e-12 * theta_top);
+  const auto Ku = multiply(assemble(model), u);
+  std::vector<RowBlock> local;
+  std::vector<DilatationWeight> weights;
+  double diff = 0, top = 0;
+  std::size_t pd_rows = 0;
+  for (std::size_t p = 0; p < n; ++p) {
+    assemble_row_split(model, p, local, weights);
+    std::array<double, 3> f{0, 0, 0};
+    for (const auto& b : local)
+      for (std::size_t r = 0; r < 3; ++r)
+        for (std::size_t t = 0; t < 3; ++t) f[r] += b.b[3 * r + t] * u[3 * b.q + t];
+    for (const auto& w : weights)
+      for (std::size_t r = 0; r < 3; ++r) f[r] += w.a[r] * theta[w.k];
+    for (std::size_t r = 0; r < 3; ++r) {
+      diff = std::fmax(diff, std::fabs(f[r] - Ku[3 * p + r]));
+      top = std::fmax(top, std::fabs(Ku[3 * p + r]));
+    }
+    if (model.kind[p] != NodeKind::pd) {
+      EXPECT_TRUE(weights.empty()) << "FEM row " << p;
+      continue;
+    }
+    ++pd_rows;
+    std::size_t alive = 0;
+    for (std::size_t s = 0; s < model.S(); ++s) alive += model.bond_alive(p, s) ? 1 : 0;
+    EXPECT_EQ(weights.size(), alive + 1) << "PD row " << p;
+    const auto xp = model.mesh.x(p);
+    for (const auto& b : local) {
+      const auto xq = model.mesh.x(b.q);
+      const double d = std::hypot(xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2]);
+      EXPECT_LE(d, model.delta * (1 + 1e-9)) << "PD row " << p << " reaches " << b.q;
+    }
+  }
+  EXPECT_GT(pd_rows, 0u);
+  EXPECT_GT(top, 0.0);
+  EXPECT_LT(diff, 1e-12 * top);
+}
+
 TEST(StateBased3d, RowsFollowTheCouplingRule) {
   // FEM rows are the pure-FEM rows; PD rows have no element terms (their entries change with E
   // only through kappa and mu of the PD law, and they reach 2 delta).
