@@ -547,7 +547,7 @@ class PetscSolver final : public SystemSolver {
   }
 
   /// A multigrid preconditioner's finest level smooths and takes its residual with the current
-  /// operator (B_ once there is one, else A_). PCMG gives that level the outer operator only when
+  /// operator (current_operator: the split one, the BAIJ copy or A). PCMG gives that level the outer operator only when
   /// it is set up, and a kept hierarchy is not: without this the level's 5 products per iteration
   /// stayed on the AIJ matrix the hierarchy was built with (-ksp_view after a break: the finest
   /// smoother "mpiaij" beside an "mpibaij" outer operator), and on an older A once A is built anew

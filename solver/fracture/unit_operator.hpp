@@ -304,7 +304,6 @@ struct SplitNodeRows {
         if (const long q = m.neighbour(p, s); q >= 0) used = m.kind[static_cast<std::size_t>(q)] == NodeKind::pd;
     if (used) dilatation_terms(m, p, terms);
   }
-  std::size_t l_entries() const { return dim * local.size(); }
   template <class Each>
   void l_row(std::size_t r, Each&& each) const {
     for (const Block& b : local)
@@ -423,6 +422,9 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
     c.assemble_s += seconds_since(t);
   }
+  // A node switched kind changes which dilatations the PD rows use (G's rows) beyond the marked
+  // nodes: the split rows are then assembled anew.
+  const bool kinds_changed = kind_seen_ != model.kind;
   alive_seen_ = model.alive;
   kind_seen_ = model.kind;
   rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
@@ -433,7 +435,7 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
       if (!(P_.split_dilatation && P_.block_operator && rows_.has_pd_rows)) {
         rows_.split = SplitRows{};
       } else {
-        const bool same_nodes = refresh && rows_.split.present && rows_.split.g_ptr.size() == p1 - p0 + 1 && !mark.empty();
+        const bool same_nodes = refresh && !kinds_changed && rows_.split.present && rows_.split.g_ptr.size() == p1 - p0 + 1 && !mark.empty();
         rows_.split.kept_pattern = same_nodes && rows_.kept_pattern && refresh_split_in_place<Model, Block>(model, mark, p0, p1, rows_.split);
         if (!rows_.split.kept_pattern) assemble_owned_split<Model, Block>(model, p0, p1, rows_.split);
       }
