@@ -429,27 +429,29 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   kind_seen_ = model.kind;
   rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   // The PD rows as L + H G for the backend's products (with PD rows only: FEM rows gain nothing).
-  auto split_rows = [&](bool refresh) {
+  // (The node range comes as arguments: a lambda may not capture structured bindings before C++20's
+  // clang 16, which the fuzz build uses.)
+  auto split_rows = [&](bool refresh, std::size_t q0, std::size_t q1) {
     if constexpr (splits_rows<Model>) {
       const auto ts = Clock::now();
       if (!(P_.split_dilatation && P_.block_operator && rows_.has_pd_rows)) {
         rows_.split = SplitRows{};
       } else {
-        const bool same_nodes = refresh && !kinds_changed && rows_.split.present && rows_.split.g_ptr.size() == p1 - p0 + 1 && !mark.empty();
-        rows_.split.kept_pattern = same_nodes && rows_.kept_pattern && refresh_split_in_place<Model, Block>(model, mark, p0, p1, rows_.split);
-        if (!rows_.split.kept_pattern) assemble_owned_split<Model, Block>(model, p0, p1, rows_.split);
+        const bool same_nodes = refresh && !kinds_changed && rows_.split.present && rows_.split.g_ptr.size() == q1 - q0 + 1 && !mark.empty();
+        rows_.split.kept_pattern = same_nodes && rows_.kept_pattern && refresh_split_in_place<Model, Block>(model, mark, q0, q1, rows_.split);
+        if (!rows_.split.kept_pattern) assemble_owned_split<Model, Block>(model, q0, q1, rows_.split);
       }
       c.rows_s += seconds_since(ts);
     }
   };
-  split_rows(true);
+  split_rows(true, p0, p1);
   if (auto bounds = balanced_split(n, p0, p1)) {
     system_->split_nodes(std::move(*bounds));
     std::tie(p0, p1) = system_->owned_nodes(n);
     t = Clock::now();
     assemble_owned_rows<Model, Block>(model, p0, p1, rows_);
     c.assemble_s += seconds_since(t);
-    split_rows(false);
+    split_rows(false, p0, p1);
     row_share_ = owned_rows_share();
   }
   t = Clock::now();
