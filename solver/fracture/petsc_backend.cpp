@@ -580,7 +580,8 @@ class PetscSolver final : public SystemSolver {
     return smoother;
   }
 
-  /// A Krylov method's products run on B_ (solver.block_operator); a factorization (preonly) makes none.
+  /// A Krylov method's products run on a copy of A (solver.block_operator: B_, or S_ with
+  /// solver.split_dilatation); a factorization (preonly) makes none.
   bool block_operator_wanted() {
     if (!P_.block_operator || dim_ < 2 || factorization_) return false;
     PetscBool preonly = PETSC_FALSE;
@@ -688,8 +689,8 @@ class PetscSolver final : public SystemSolver {
   /// The operator of the iterations as K = L + H G (solver.split_dilatation): L in BAIJ, G (the
   /// dilatation of each node) and H (each row's weights on them) in AIJ, applied by split_mult.
   /// A state-based PD row's 2 delta reach is H G: its products read the dilatations' terms once
-  /// instead of every row's expansion of them (K's PD rows 37 M non-zeros, L + H + G 12 M on the
-  /// full Brokenshire model).
+  /// instead of every row's expansion of them (on the full Brokenshire model L + H + G hold 54 M
+  /// entries against K's 82 M, docs/benchmarks.md).
   void build_split_operator(const SplitRows& sp) {
     const auto t0 = Clock::now();
     const std::size_t n = rows_.ptr.size() - 1;

@@ -429,8 +429,8 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   kind_seen_ = model.kind;
   rows_.has_pd_rows = std::find(model.kind.begin(), model.kind.end(), NodeKind::pd) != model.kind.end();
   // The PD rows as L + H G for the backend's products (with PD rows only: FEM rows gain nothing).
-  // (The node range comes as arguments: a lambda may not capture structured bindings before C++20's
-  // clang 16, which the fuzz build uses.)
+  // (The node range comes as arguments: clang before 16, which the fuzz build uses, refuses a
+  // lambda that captures structured bindings, though C++20 allows it.)
   auto split_rows = [&](bool refresh, std::size_t q0, std::size_t q1) {
     if constexpr (splits_rows<Model>) {
       const auto ts = Clock::now();
