@@ -386,6 +386,7 @@ class PetscSolver final : public SystemSolver {
             {"split_operator_s", split_build_s_},
             {"split_operator_updates", split_updates_},
             {"split_operator_solves", split_operator_solves_},
+            {"split_theta_ghosts", split_theta_ghosts_},
             {"block_operator_builds", block_builds_},
             {"block_operator_s", block_build_s_},
             {"block_operator_solves", block_operator_solves_},
@@ -442,6 +443,11 @@ class PetscSolver final : public SystemSolver {
   // solver.split_dilatation: the iterations' operator as L + H G (build_split_operator), in place of B_.
   Mat L_ = nullptr, G_ = nullptr, H_ = nullptr, S_ = nullptr;
   Vec z_ = nullptr, theta_ = nullptr, free_ = nullptr, dscale_ = nullptr;
+  // On several ranks: H's ghost dilatations and the scatter that fills them; views of the owned parts.
+  Vec theta_ghost_ = nullptr, theta_local_ = nullptr, y_local_ = nullptr;
+  VecScatter theta_to_ghost_ = nullptr;
+  long long split_theta_ghosts_ = 0;
+  PetscLogEvent split_event_ = 0;  // -log_view's "SplitMult": split_mult
   int split_builds_ = 0;
   long long split_updates_ = 0;
   double split_build_s_ = 0.0;
@@ -706,6 +712,25 @@ class PetscSolver final : public SystemSolver {
     }
     check_(MatCreateVecs(G_, nullptr, &theta_), "MatCreateVecs");
     for (Vec* v : {&z_, &free_, &dscale_}) check_(VecDuplicate(x_, v), "VecDuplicate");
+    if (size_ > 1) {
+      // H's ghost dilatations, gathered by a scatter of our own so that it runs during L's
+      // product (split_mult). H's off-diagonal part keeps its columns: a break writes over
+      // existing entries only (MAT_NEW_NONZERO_LOCATION_ERR), so garray and this scatter stand.
+      Mat Hd = nullptr, Ho = nullptr;
+      const PetscInt* garray = nullptr;
+      check_(MatMPIAIJGetSeqAIJ(H_, &Hd, &Ho, &garray), "MatMPIAIJGetSeqAIJ");
+      PetscInt ghosts = 0;
+      check_(MatGetSize(Ho, nullptr, &ghosts), "MatGetSize");
+      IS from = nullptr;
+      check_(ISCreateGeneral(PETSC_COMM_SELF, ghosts, garray, PETSC_COPY_VALUES, &from), "ISCreateGeneral");
+      check_(VecCreateSeq(PETSC_COMM_SELF, ghosts, &theta_ghost_), "VecCreateSeq");
+      check_(VecScatterCreate(theta_, from, theta_ghost_, nullptr, &theta_to_ghost_), "VecScatterCreate");
+      check_(ISDestroy(&from), "ISDestroy");
+      check_(VecCreateSeqWithArray(PETSC_COMM_SELF, 1, m / d, nullptr, &theta_local_), "VecCreateSeqWithArray");
+      check_(VecCreateSeqWithArray(PETSC_COMM_SELF, 1, m, nullptr, &y_local_), "VecCreateSeqWithArray");
+      split_theta_ghosts_ = static_cast<long long>(ghosts);
+    }
+    if (!split_event_) check_(PetscLogEventRegister("SplitMult", MAT_CLASSID, &split_event_), "PetscLogEventRegister");
     check_(MatCreateShell(PETSC_COMM_WORLD, m, m, M, M, this, &S_), "MatCreateShell");
     check_(MatShellSetOperation(S_, MATOP_MULT, reinterpret_cast<void (*)(void)>(split_mult)), "MatShellSetOperation");
     ++split_builds_;
@@ -714,16 +739,38 @@ class PetscSolver final : public SystemSolver {
 
   /// y = P (L + H G) P x + D x: P zeroes the prescribed dofs (the system's free rows and columns),
   /// D holds the prescribed dofs' Dirichlet scale (0 on the free ones): the system A, to rounding.
+  ///
+  /// On several ranks the order hides the ranks' imbalance per product (they are balanced over
+  /// L + H + G together, not each): G first, then its ghost dilatations travel while L multiplies,
+  /// then H's local parts. The other order, L; G; H, made each of G's and H's products wait for the
+  /// rank that was still busy with the one before (VecScatterEnd 0.29 s per break event on the full
+  /// Brokenshire model, docs/benchmarks.md).
   static PetscErrorCode split_mult(Mat S, Vec x, Vec y) {
     PetscSolver* self = nullptr;
     PetscCall(MatShellGetContext(S, &self));
+    PetscCall(PetscLogEventBegin(self->split_event_, S, x, y, 0));
     PetscCall(VecPointwiseMult(self->z_, x, self->free_));
-    PetscCall(MatMult(self->L_, self->z_, y));
     PetscCall(MatMult(self->G_, self->z_, self->theta_));
-    PetscCall(MatMultAdd(self->H_, self->theta_, y, y));
+    if (self->theta_to_ghost_) {
+      PetscCall(VecScatterBegin(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      PetscCall(MatMult(self->L_, self->z_, y));
+      PetscCall(VecScatterEnd(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      Mat Hd = nullptr, Ho = nullptr;
+      PetscCall(MatMPIAIJGetSeqAIJ(self->H_, &Hd, &Ho, nullptr));
+      PetscCall(VecGetLocalVectorRead(self->theta_, self->theta_local_));
+      PetscCall(VecGetLocalVector(y, self->y_local_));
+      PetscCall(MatMultAdd(Hd, self->theta_local_, self->y_local_, self->y_local_));
+      PetscCall(MatMultAdd(Ho, self->theta_ghost_, self->y_local_, self->y_local_));
+      PetscCall(VecRestoreLocalVector(y, self->y_local_));
+      PetscCall(VecRestoreLocalVectorRead(self->theta_, self->theta_local_));
+    } else {
+      PetscCall(MatMult(self->L_, self->z_, y));
+      PetscCall(MatMultAdd(self->H_, self->theta_, y, y));
+    }
     PetscCall(VecPointwiseMult(y, y, self->free_));
     PetscCall(VecPointwiseMult(self->z_, x, self->dscale_));
     PetscCall(VecAXPY(y, 1.0, self->z_));
+    PetscCall(PetscLogEventEnd(self->split_event_, S, x, y, 0));
     return 0;
   }
 
@@ -776,7 +823,8 @@ class PetscSolver final : public SystemSolver {
 
   void release_split() {
     for (Mat* X : {&S_, &L_, &G_, &H_}) if (*X) MatDestroy(X);
-    for (Vec* v : {&z_, &theta_, &free_, &dscale_}) if (*v) VecDestroy(v);
+    for (Vec* v : {&z_, &theta_, &free_, &dscale_, &theta_ghost_, &theta_local_, &y_local_}) if (*v) VecDestroy(v);
+    if (theta_to_ghost_) VecScatterDestroy(&theta_to_ghost_);
   }
 
   /// The iterations' operator: the split one, else the block copy, else A.

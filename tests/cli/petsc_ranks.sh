@@ -116,6 +116,9 @@ assert one["rank_splits"] == 0 and one["row_share"] == 1.0, one
 assert two["rank_splits"] >= 1, two
 assert 1.0 <= two["row_share"] <= 1.2, two
 assert split["operator"] == "split" and 1.0 <= split["row_share"] <= 1.2, split
+# ... and its products took H's ghost dilatations through split_mult's own scatter (the run above
+# matched the direct one with them).
+assert split["split_theta_ghosts"] > 0, split
 print(f"  rows by weight on 2 ranks: {two['rank_splits']} split(s), largest rank's non-zeros {two['row_share']:.3f} x the mean; "
       f"split rows: {split['rank_splits']} split(s), {split['row_share']:.3f}")
 PY
