@@ -743,8 +743,8 @@ class PetscSolver final : public SystemSolver {
   /// On several ranks the order hides the ranks' imbalance per product (they are balanced over
   /// L + H + G together, not each): G first, then its ghost dilatations travel while L multiplies,
   /// then H's local parts. The other order, L; G; H, made each of G's and H's products wait for the
-  /// rank that was still busy with the one before (VecScatterEnd 0.29 s per break event on the full
-  /// Brokenshire model, docs/benchmarks.md).
+  /// rank that was still busy with the one before (on the full Brokenshire model VecScatterEnd per
+  /// break event went 0.29 -> 0.24 s, KSPSolve 1.24 -> 1.20 s, docs/benchmarks.md).
   static PetscErrorCode split_mult(Mat S, Vec x, Vec y) {
     PetscSolver* self = nullptr;
     PetscCall(MatShellGetContext(S, &self));
