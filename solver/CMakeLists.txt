@@ -28,7 +28,7 @@ target_link_libraries(ccmpd_laws INTERFACE ccmpd_mesh Eigen3::Eigen)
 
 # UMFPACK (64-bit, SuiteSparse 5.12; BLAS through the libblas.so.3 alternative = OpenBLAS here,
 # checked at run time by blas_in_use()).
-add_library(ccmpd_linalg STATIC linalg/sparse_solver.cpp linalg/woodbury.cpp linalg/constraints.cpp)
+add_library(ccmpd_linalg STATIC linalg/sparse_solver.cpp linalg/woodbury.cpp linalg/constraints.cpp linalg/repeated_block_rows.cpp)
 target_include_directories(ccmpd_linalg PRIVATE ${CCMPD_SUITESPARSE_INCLUDE})
 target_link_libraries(ccmpd_linalg PUBLIC ccmpd_mesh Eigen3::Eigen PRIVATE ${CCMPD_UMFPACK_LIB} ${CMAKE_DL_LIBS})
 

@@ -7,6 +7,7 @@ add_executable(ccmpd_tests
   unit/test_sparse_solver.cpp
   unit/test_woodbury.cpp
   unit/test_block_row.cpp
+  unit/test_repeated_block_rows.cpp
   unit/test_rank_split.cpp
   unit/test_state_based_laws.cpp
   verification/test_three_point_bending.cpp

@@ -20,6 +20,7 @@
 
 #include "core/elapsed.hpp"
 #include "fracture/system_solver.hpp"
+#include "linalg/repeated_block_rows.hpp"
 #include "linalg/woodbury.hpp"
 
 namespace ccmpd::fracture {
@@ -263,7 +264,6 @@ class PetscSolver final : public SystemSolver {
         build_block_operator();
       }
       if (S_) set_split_masks(value_of_dof);
-      check_(KSPSetOperators(ksp_, current_operator(), A_), "KSPSetOperators");
       // Factors of an older K do not solve this one (preonly): factorize again at once.
       if (!configuring && factorization_) ++rebuilds_;
       // A hierarchy built for FEM rows alone does not serve the coupled operator the PD seed
@@ -271,6 +271,9 @@ class PetscSolver final : public SystemSolver {
       const bool new_kind = !configuring && !factorization_ && K.has_pd_rows != pc_has_pd_rows_;
       if (new_kind) ++rebuilds_;
       bool reused = !configuring && !factorization_ && !new_kind;
+      // A is read by a new hierarchy, and by the iterations when they run on it.
+      if (!reused || !S_) flush_stale_rows();
+      check_(KSPSetOperators(ksp_, current_operator(), A_), "KSPSetOperators");
       check_(KSPSetReusePreconditioner(ksp_, reused ? PETSC_TRUE : PETSC_FALSE), "KSPSetReusePreconditioner");
       if (!reused) set_graph_threshold(K.has_pd_rows);
       auto attempt = run_ksp(c, configuring);
@@ -281,6 +284,7 @@ class PetscSolver final : public SystemSolver {
         // The old hierarchy no longer fits this K: build a new one and solve again from the warm start.
         ++rebuilds_;
         check_(VecCopy(warm_, x_), "VecCopy");
+        flush_stale_rows();
         check_(KSPSetReusePreconditioner(ksp_, PETSC_FALSE), "KSPSetReusePreconditioner");
         set_graph_threshold(K.has_pd_rows);
         attempt = run_ksp(c, false);
@@ -381,12 +385,16 @@ class PetscSolver final : public SystemSolver {
                                                  : nlohmann::json(graph_threshold_)},
             {"rows_updated_in_place", rows_updated_},
             {"updates_of_changed_rows", updates_of_changed_rows_},
+            {"deferred_row_flushes", stale_flushes_},
+            {"split_diagonal_updates", split_diagonal_updates_},
             {"operator", split_builds_ > 0 ? "split" : block_builds_ > 0 ? "baij" : "aij"},
             {"split_operator_builds", split_builds_},
             {"split_operator_s", split_build_s_},
             {"split_operator_updates", split_updates_},
             {"split_operator_solves", split_operator_solves_},
             {"split_theta_ghosts", split_theta_ghosts_},
+            {"split_repeated_rows", repeated_rows_},
+            {"split_row_kinds", row_kinds_},
             {"block_operator_builds", block_builds_},
             {"block_operator_s", block_build_s_},
             {"block_operator_solves", block_operator_solves_},
@@ -443,9 +451,22 @@ class PetscSolver final : public SystemSolver {
   // solver.split_dilatation: the iterations' operator as L + H G (build_split_operator), in place of B_.
   Mat L_ = nullptr, G_ = nullptr, H_ = nullptr, S_ = nullptr;
   Vec z_ = nullptr, theta_ = nullptr, free_ = nullptr, dscale_ = nullptr;
+  // The system's diagonal (the split operator's MATOP_GET_DIAGONAL), kept with the rows.
+  Vec diag_ = nullptr;
+  // Rows of rows_ that A does not hold yet (written while S_ ran the iterations): flush_stale_rows.
+  std::vector<std::size_t> stale_rows_;
+  std::vector<char> stale_;
+  int stale_flushes_ = 0;
+  long long split_diagonal_updates_ = 0;  // rows whose diagonal diag_ took at a change in place
+
   // On several ranks: H's ghost dilatations and the scatter that fills them; views of the owned parts.
   Vec theta_ghost_ = nullptr, theta_local_ = nullptr, y_local_ = nullptr;
   VecScatter theta_to_ghost_ = nullptr;
+  // L's products: its owned block from the repeated rows, its off-rank columns' values by this scatter.
+  RepeatedBlockRows repeated_;
+  Vec z_ghost_ = nullptr;
+  VecScatter z_to_ghost_ = nullptr;
+  long long repeated_rows_ = 0, row_kinds_ = 0;
   long long split_theta_ghosts_ = 0;
   PetscLogEvent split_event_ = 0;  // -log_view's "SplitMult": split_mult
   int split_builds_ = 0;
@@ -485,6 +506,8 @@ class PetscSolver final : public SystemSolver {
     if (B_) MatDestroy(&B_);
     release_split();
     for (Vec* v : {&x_, &b_, &r_, &warm_, &all_}) if (*v) VecDestroy(v);
+    stale_rows_.clear();
+    stale_.clear();
     if (to_all_) VecScatterDestroy(&to_all_);
   }
 
@@ -538,18 +561,57 @@ class PetscSolver final : public SystemSolver {
       }
     }
     if (!changed) return;
+    ++rows_updated_;
     const auto row = static_cast<PetscInt>(first_dof_ + i);
+    if (S_) {
+      // The split operator runs the iterations and the smoother's Jacobi (its diagonal): A, read
+      // only by a new hierarchy, takes the row when one is built (flush_stale_rows).
+      if (!stale_[i]) {
+        stale_[i] = 1;
+        stale_rows_.push_back(i);
+      }
+      set_split_diagonal(i);
+      ++split_diagonal_updates_;
+      return;
+    }
     check_(MatSetValues(A_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
     if (B_) check_(MatSetValues(B_, 1, &row, klen, kc, kv, INSERT_VALUES), "MatSetValues");
-    ++rows_updated_;
   }
 
+  /// A and B take their written rows (collective; with the split operator there are none).
   void assemble_updates() {
+    if (S_) return;
     for (Mat M : {A_, B_}) {
       if (!M) continue;
       check_(MatAssemblyBegin(M, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
       check_(MatAssemblyEnd(M, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
     }
+  }
+
+  /// A takes the rows written while the split operator ran the iterations (collective).
+  void flush_stale_rows() {
+    int any = stale_rows_.empty() ? 0 : 1;
+    MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_LOR, PETSC_COMM_WORLD);
+    if (!any) return;
+    for (std::size_t i : stale_rows_) {
+      const auto row = static_cast<PetscInt>(first_dof_ + i);
+      const PetscInt b = rows_.ptr[i], len = rows_.ptr[i + 1] - b;
+      check_(MatSetValues(A_, 1, &row, len, rows_.cols.data() + b, rows_.vals.data() + b, INSERT_VALUES), "MatSetValues");
+      stale_[i] = 0;
+    }
+    stale_rows_.clear();
+    check_(MatAssemblyBegin(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+    check_(MatAssemblyEnd(A_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
+    ++stale_flushes_;
+  }
+
+  /// diag_[i] = the diagonal of system row i (rows_), the split operator's diagonal.
+  void set_split_diagonal(std::size_t i) {
+    const auto g = static_cast<PetscInt>(first_dof_ + i);
+    PetscScalar d = 0.0;
+    for (PetscInt t = rows_.ptr[i]; t < rows_.ptr[i + 1]; ++t)
+      if (rows_.cols[static_cast<std::size_t>(t)] == g) d = rows_.vals[static_cast<std::size_t>(t)];
+    check_(VecSetValue(diag_, g, d, INSERT_VALUES), "VecSetValue");
   }
 
   /// A multigrid preconditioner's finest level smooths and takes its residual with the current
@@ -562,10 +624,11 @@ class PetscSolver final : public SystemSolver {
   void finest_level_on_current_operator(PC pc) {
     KSP smoother = finest_smoother(pc);
     if (!smoother) return;
-    Mat op = current_operator(), amat = nullptr, pmat = nullptr;
+    // The split operator gives its own diagonal (MATOP_GET_DIAGONAL): A may hold older rows.
+    Mat op = current_operator(), amat = nullptr, pmat = nullptr, want = S_ ? S_ : A_;
     check_(KSPGetOperators(smoother, &amat, &pmat), "KSPGetOperators");
-    if (amat == op && pmat == A_) return;
-    check_(KSPSetOperators(smoother, op, A_), "KSPSetOperators");
+    if (amat == op && pmat == want) return;
+    check_(KSPSetOperators(smoother, op, want), "KSPSetOperators");
     PetscInt levels = 0;
     check_(PCMGGetLevels(pc, &levels), "PCMGGetLevels");
     check_(PCMGSetResidual(pc, levels - 1, PCMGResidualDefault, op), "PCMGSetResidual");
@@ -704,6 +767,7 @@ class PetscSolver final : public SystemSolver {
     check_(MatGetSize(A_, &M, nullptr), "MatGetSize");
     const auto m = static_cast<PetscInt>(n), d = static_cast<PetscInt>(dim_);
     L_ = block_matrix(sp.l_ptr.data(), sp.l_cols.data(), sp.l_vals.data(), n);
+    build_repeated_rows();
     G_ = aij_matrix(sp.g_ptr, sp.g_cols, sp.g_vals, m / d, m, M / d, M);
     H_ = aij_matrix(sp.h_ptr, sp.h_cols, sp.h_vals, m, m / d, M, M / d);
     for (Mat X : {G_, H_}) {
@@ -733,8 +797,79 @@ class PetscSolver final : public SystemSolver {
     if (!split_event_) check_(PetscLogEventRegister("SplitMult", MAT_CLASSID, &split_event_), "PetscLogEventRegister");
     check_(MatCreateShell(PETSC_COMM_WORLD, m, m, M, M, this, &S_), "MatCreateShell");
     check_(MatShellSetOperation(S_, MATOP_MULT, reinterpret_cast<void (*)(void)>(split_mult)), "MatShellSetOperation");
+    check_(MatShellSetOperation(S_, MATOP_GET_DIAGONAL, reinterpret_cast<void (*)(void)>(split_diagonal)), "MatShellSetOperation");
+    check_(VecDuplicate(x_, &diag_), "VecDuplicate");
+    for (std::size_t i = 0; i < n; ++i) set_split_diagonal(i);
+    finish_split_diagonal();
+    if (stale_.size() != n) stale_.assign(n, 0);
     ++split_builds_;
     split_build_s_ += seconds_since(t0);
+  }
+
+  /// L's owned block (L itself on one rank) and, on several ranks, its off-rank block columns
+  /// (garray, ascending) and their block.
+  struct LocalBlocks {
+    Mat own = nullptr, off = nullptr;
+    const PetscInt* garray = nullptr;
+  };
+  LocalBlocks l_blocks() {
+    LocalBlocks b;
+    if (size_ == 1) b.own = L_;
+    else check_(MatMPIBAIJGetSeqBAIJ(L_, &b.own, &b.off, &b.garray), "MatMPIBAIJGetSeqBAIJ");
+    return b;
+  }
+
+  /// The repeated rows of L's owned block (repeated_block_rows.hpp) and, on several ranks, the
+  /// scatter of its off-rank columns' values (L's products run in split_mult, not MatMult).
+  void build_repeated_rows() {
+    const LocalBlocks b = l_blocks();
+    PetscInt mb = 0;
+    const PetscInt *ia = nullptr, *ja = nullptr;
+    PetscBool done = PETSC_FALSE;
+    check_(MatGetRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatGetRowIJ");
+    PetscScalar* a = nullptr;
+    check_(MatSeqBAIJGetArray(b.own, &a), "MatSeqBAIJGetArray");
+    repeated_.build(static_cast<int>(mb), 0, static_cast<int>(mb), ia, ja, a);
+    check_(MatSeqBAIJRestoreArray(b.own, &a), "MatSeqBAIJRestoreArray");
+    check_(MatRestoreRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatRestoreRowIJ");
+    long long counts[2] = {static_cast<long long>(repeated_.shared_rows()), static_cast<long long>(repeated_.rows())};
+    MPI_Allreduce(MPI_IN_PLACE, counts, 2, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);
+    repeated_rows_ = counts[0];
+    long long kinds = static_cast<long long>(repeated_.kinds());
+    MPI_Allreduce(MPI_IN_PLACE, &kinds, 1, MPI_LONG_LONG, MPI_MAX, PETSC_COMM_WORLD);
+    row_kinds_ = kinds;
+    if (!b.off) return;
+    PetscInt ghost_blocks = 0;
+    check_(MatGetSize(b.off, nullptr, &ghost_blocks), "MatGetSize");
+    ghost_blocks /= dim_;
+    std::vector<PetscInt> idx(static_cast<std::size_t>(ghost_blocks * dim_));
+    for (PetscInt c = 0; c < ghost_blocks; ++c)
+      for (PetscInt e = 0; e < dim_; ++e) idx[static_cast<std::size_t>(c * dim_ + e)] = b.garray[c] * dim_ + e;
+    IS from = nullptr;
+    check_(ISCreateGeneral(PETSC_COMM_SELF, static_cast<PetscInt>(idx.size()), idx.data(), PETSC_COPY_VALUES, &from), "ISCreateGeneral");
+    check_(VecCreateSeq(PETSC_COMM_SELF, static_cast<PetscInt>(idx.size()), &z_ghost_), "VecCreateSeq");
+    check_(VecScatterCreate(x_, from, z_ghost_, nullptr, &z_to_ghost_), "VecScatterCreate");
+    check_(ISDestroy(&from), "ISDestroy");
+  }
+
+  /// y (this rank's rows) = L's owned block times z's owned values, from the repeated rows.
+  static PetscErrorCode own_block_mult(PetscSolver* self, Mat own, Vec z, Vec y) {
+    PetscInt mb = 0;
+    const PetscInt *ia = nullptr, *ja = nullptr;
+    PetscBool done = PETSC_FALSE;
+    PetscCall(MatGetRowIJ(own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done));
+    PetscScalar* a = nullptr;
+    PetscCall(MatSeqBAIJGetArray(own, &a));
+    const PetscScalar* zx = nullptr;
+    PetscScalar* yy = nullptr;
+    PetscCall(VecGetArrayRead(z, &zx));
+    PetscCall(VecGetArray(y, &yy));
+    self->repeated_.multiply(ia, ja, a, zx, yy);
+    PetscCall(VecRestoreArray(y, &yy));
+    PetscCall(VecRestoreArrayRead(z, &zx));
+    PetscCall(MatSeqBAIJRestoreArray(own, &a));
+    PetscCall(MatRestoreRowIJ(own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done));
+    return 0;
   }
 
   /// y = P (L + H G) P x + D x: P zeroes the prescribed dofs (the system's free rows and columns),
@@ -753,18 +888,23 @@ class PetscSolver final : public SystemSolver {
     PetscCall(MatMult(self->G_, self->z_, self->theta_));
     if (self->theta_to_ghost_) {
       PetscCall(VecScatterBegin(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
-      PetscCall(MatMult(self->L_, self->z_, y));
+      PetscCall(VecScatterBegin(self->z_to_ghost_, self->z_, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      Mat Ld = nullptr, Lo = nullptr;
+      PetscCall(MatMPIBAIJGetSeqBAIJ(self->L_, &Ld, &Lo, nullptr));
+      PetscCall(own_block_mult(self, Ld, self->z_, y));
+      PetscCall(VecScatterEnd(self->z_to_ghost_, self->z_, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      PetscCall(VecGetLocalVector(y, self->y_local_));
+      PetscCall(MatMultAdd(Lo, self->z_ghost_, self->y_local_, self->y_local_));
       PetscCall(VecScatterEnd(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
       Mat Hd = nullptr, Ho = nullptr;
       PetscCall(MatMPIAIJGetSeqAIJ(self->H_, &Hd, &Ho, nullptr));
       PetscCall(VecGetLocalVectorRead(self->theta_, self->theta_local_));
-      PetscCall(VecGetLocalVector(y, self->y_local_));
       PetscCall(MatMultAdd(Hd, self->theta_local_, self->y_local_, self->y_local_));
       PetscCall(MatMultAdd(Ho, self->theta_ghost_, self->y_local_, self->y_local_));
       PetscCall(VecRestoreLocalVector(y, self->y_local_));
       PetscCall(VecRestoreLocalVectorRead(self->theta_, self->theta_local_));
     } else {
-      PetscCall(MatMult(self->L_, self->z_, y));
+      PetscCall(own_block_mult(self, self->L_, self->z_, y));
       PetscCall(MatMultAdd(self->H_, self->theta_, y, y));
     }
     PetscCall(VecPointwiseMult(y, y, self->free_));
@@ -772,6 +912,23 @@ class PetscSolver final : public SystemSolver {
     PetscCall(VecAXPY(y, 1.0, self->z_));
     PetscCall(PetscLogEventEnd(self->split_event_, S, x, y, 0));
     return 0;
+  }
+
+  static PetscErrorCode split_diagonal(Mat S, Vec d) {
+    PetscSolver* self = nullptr;
+    PetscCall(MatShellGetContext(S, &self));
+    PetscCall(VecCopy(self->diag_, d));
+    return 0;
+  }
+
+  /// diag_ assembled after set_split_diagonal, and the split operator's state raised: a Jacobi
+  /// built on it (the finest smoother's) takes the new diagonal at its next application.
+  void finish_split_diagonal() {
+    check_(VecAssemblyBegin(diag_), "VecAssemblyBegin");
+    check_(VecAssemblyEnd(diag_), "VecAssemblyEnd");
+    // (A shell's assembly only raises its state.)
+    check_(MatAssemblyBegin(S_, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
+    check_(MatAssemblyEnd(S_, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
   }
 
   /// P and D of split_mult from the system's constraints and its prescribed rows (s u_i = s v).
@@ -799,6 +956,7 @@ class PetscSolver final : public SystemSolver {
       check_(MatSetValues(X, 1, &row, len, c.data(), vals.data() + b, INSERT_VALUES), "MatSetValues");
     };
     for (std::size_t i : sp.changed_nodes) {
+      repeated_.forget(static_cast<int>(i));
       for (std::size_t r = 0; r < d; ++r) {
         const auto row = static_cast<PetscInt>(first_dof_ + d * i + r);
         put(L_, row, sp.l_ptr, sp.l_cols, sp.l_vals, d * i + r);
@@ -817,14 +975,19 @@ class PetscSolver final : public SystemSolver {
   /// the solve) when K's split was assembled anew.
   void follow_split(const OwnedRows& K) {
     if (!S_) return;
-    if (K.split.present && K.split.kept_pattern) write_split_rows(K.split);
-    else release_split();
+    if (K.split.present && K.split.kept_pattern) {
+      write_split_rows(K.split);
+      finish_split_diagonal();
+    } else {
+      release_split();
+    }
   }
 
   void release_split() {
     for (Mat* X : {&S_, &L_, &G_, &H_}) if (*X) MatDestroy(X);
-    for (Vec* v : {&z_, &theta_, &free_, &dscale_, &theta_ghost_, &theta_local_, &y_local_}) if (*v) VecDestroy(v);
+    for (Vec* v : {&z_, &theta_, &free_, &dscale_, &theta_ghost_, &theta_local_, &y_local_, &diag_, &z_ghost_}) if (*v) VecDestroy(v);
     if (theta_to_ghost_) VecScatterDestroy(&theta_to_ghost_);
+    if (z_to_ghost_) VecScatterDestroy(&z_to_ghost_);
   }
 
   /// The iterations' operator: the split one, else the block copy, else A.
@@ -909,6 +1072,8 @@ class PetscSolver final : public SystemSolver {
     }
     rows_ = std::move(next);
     a_built_ = true;
+    stale_rows_.clear();
+    stale_.assign(n, 0);
     if (A_) check_(MatDestroy(&A_), "MatDestroy");
     if (B_) check_(MatDestroy(&B_), "MatDestroy");  // copied again once the new A is kept
     release_split();
@@ -1054,8 +1219,9 @@ class PetscSolver final : public SystemSolver {
     check_(KSPGetConvergedReason(ksp_, &at.reason), "KSPGetConvergedReason");
     at.iterations = static_cast<int>(its);
     c.iterations += its;
-    // The true relative residual ||b - A x|| / ||b||, whatever norm the KSP watched.
-    check_(MatMult(A_, x_, r_), "MatMult");
+    // The true relative residual ||b - A x|| / ||b||, whatever norm the KSP watched (the split
+    // operator is A to rounding, and A may hold older rows while it runs the iterations).
+    check_(MatMult(S_ ? S_ : A_, x_, r_), "MatMult");
     check_(VecAYPX(r_, -1.0, b_), "VecAYPX");
     PetscReal rn = 0, bn = 0;
     check_(VecNorm(r_, NORM_2, &rn), "VecNorm");

@@ -147,6 +147,12 @@ TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
     EXPECT_LT(builds, static_cast<int>(block.extra.at("solve_log").size()) - 1) << nb.dump();
     if (k.op == "split") {
       EXPECT_GT(nb.at("split_operator_updates").get<int>(), 0) << nb.dump();
+      // L's products read its repeated rows once (the tiny model's interior Hex8 and intact PD
+      // rows); the changed rows' diagonals reach the smoother's Jacobi, and A, which only a new
+      // hierarchy reads, takes the changed rows when one is built (none here: the same iterations).
+      EXPECT_GT(nb.at("split_repeated_rows").get<long long>(), 0) << nb.dump();
+      EXPECT_GT(nb.at("split_diagonal_updates").get<long long>(), 0) << nb.dump();
+      EXPECT_EQ(nb.at("deferred_row_flushes").get<int>(), 0) << nb.dump();
     }
   }
 }
