@@ -328,6 +328,21 @@ class PetscSolver final : public SystemSolver {
     }
   }
 
+  bool owned_product(const std::vector<double>& u, std::vector<double>& out) override {
+    if (!S_) return false;
+    PetscScalar* a = nullptr;
+    check_(VecGetArray(r_, &a), "VecGetArray");
+    for (std::size_t i = 0; i + 1 < rows_.ptr.size(); ++i) a[i] = u[first_dof_ + i];
+    check_(VecRestoreArray(r_, &a), "VecRestoreArray");
+    check_(split_product(this, r_, f_), "split_product");
+    const PetscScalar* f = nullptr;
+    check_(VecGetArrayRead(f_, &f), "VecGetArrayRead");
+    out.assign(f, f + (rows_.ptr.size() - 1));
+    check_(VecRestoreArrayRead(f_, &f), "VecRestoreArrayRead");
+    ++split_reactions_;
+    return true;
+  }
+
   std::vector<double> all_gather(const std::vector<double>& mine, std::size_t total) override {
     Vec v = nullptr;
     VecCreateMPI(PETSC_COMM_WORLD, static_cast<PetscInt>(mine.size()), static_cast<PetscInt>(total), &v);
@@ -387,6 +402,8 @@ class PetscSolver final : public SystemSolver {
             {"updates_of_changed_rows", updates_of_changed_rows_},
             {"deferred_row_flushes", stale_flushes_},
             {"split_diagonal_updates", split_diagonal_updates_},
+            {"split_reactions", split_reactions_},
+            {"explicit_restrictions", explicit_restrictions_},
             {"operator", split_builds_ > 0 ? "split" : block_builds_ > 0 ? "baij" : "aij"},
             {"split_operator_builds", split_builds_},
             {"split_operator_s", split_build_s_},
@@ -453,6 +470,9 @@ class PetscSolver final : public SystemSolver {
   Vec z_ = nullptr, theta_ = nullptr, free_ = nullptr, dscale_ = nullptr;
   // The system's diagonal (the split operator's MATOP_GET_DIAGONAL), kept with the rows.
   Vec diag_ = nullptr;
+  Vec f_ = nullptr;  // owned_product's K u
+  long long split_reactions_ = 0;
+  int explicit_restrictions_ = 0;  // hierarchies given their finest restriction as a matrix  // F = K u from the split operator (owned_product)
   // Rows of rows_ that A does not hold yet (written while S_ ran the iterations): flush_stale_rows.
   std::vector<std::size_t> stale_rows_;
   std::vector<char> stale_;
@@ -635,6 +655,22 @@ class PetscSolver final : public SystemSolver {
     ++finest_level_pointings_;
   }
 
+  /// The finest level's restriction as P^T stored (PCMG otherwise restricts with P's transpose
+  /// product, which scatters into the coarse vector): on the full Brokenshire model a break event's
+  /// re-solve took about 4 % less (docs/benchmarks.md). A new hierarchy resets its levels, and
+  /// this follows each one.
+  void explicit_restriction(PC pc) {
+    if (!finest_smoother(pc)) return;  // not a multigrid, or one level
+    PetscInt levels = 0;
+    check_(PCMGGetLevels(pc, &levels), "PCMGGetLevels");
+    Mat P = nullptr, R = nullptr;
+    check_(PCMGGetInterpolation(pc, levels - 1, &P), "PCMGGetInterpolation");
+    check_(MatTranspose(P, MAT_INITIAL_MATRIX, &R), "MatTranspose");
+    check_(PCMGSetRestriction(pc, levels - 1, R), "PCMGSetRestriction");
+    check_(MatDestroy(&R), "MatDestroy");
+    ++explicit_restrictions_;
+  }
+
   /// The smoother of a multigrid's finest level (nullptr: not a multigrid, or a single level,
   /// which is the coarse solve alone).
   KSP finest_smoother(PC pc) {
@@ -775,7 +811,7 @@ class PetscSolver final : public SystemSolver {
       check_(MatAssemblyEnd(X, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
     }
     check_(MatCreateVecs(G_, nullptr, &theta_), "MatCreateVecs");
-    for (Vec* v : {&z_, &free_, &dscale_}) check_(VecDuplicate(x_, v), "VecDuplicate");
+    for (Vec* v : {&z_, &free_, &dscale_, &f_}) check_(VecDuplicate(x_, v), "VecDuplicate");
     if (size_ > 1) {
       // H's ghost dilatations, gathered by a scatter of our own so that it runs during L's
       // product (split_mult). H's off-diagonal part keeps its columns: a break writes over
@@ -874,25 +910,36 @@ class PetscSolver final : public SystemSolver {
 
   /// y = P (L + H G) P x + D x: P zeroes the prescribed dofs (the system's free rows and columns),
   /// D holds the prescribed dofs' Dirichlet scale (0 on the free ones): the system A, to rounding.
+  static PetscErrorCode split_mult(Mat S, Vec x, Vec y) {
+    PetscSolver* self = nullptr;
+    PetscCall(MatShellGetContext(S, &self));
+    PetscCall(PetscLogEventBegin(self->split_event_, S, x, y, 0));
+    PetscCall(VecPointwiseMult(self->z_, x, self->free_));
+    PetscCall(split_product(self, self->z_, y));
+    PetscCall(VecPointwiseMult(y, y, self->free_));
+    PetscCall(VecPointwiseMult(self->z_, x, self->dscale_));
+    PetscCall(VecAXPY(y, 1.0, self->z_));
+    PetscCall(PetscLogEventEnd(self->split_event_, S, x, y, 0));
+    return 0;
+  }
+
+  /// y = (L + H G) v, the unconstrained rows. L's owned block comes from its repeated rows
+  /// (own_block_mult) while its off-rank columns' values travel.
   ///
   /// On several ranks the order hides the ranks' imbalance per product (they are balanced over
   /// L + H + G together, not each): G first, then its ghost dilatations travel while L multiplies,
   /// then H's local parts. The other order, L; G; H, made each of G's and H's products wait for the
   /// rank that was still busy with the one before (on the full Brokenshire model VecScatterEnd per
   /// break event went 0.29 -> 0.24 s, KSPSolve 1.24 -> 1.20 s, docs/benchmarks.md).
-  static PetscErrorCode split_mult(Mat S, Vec x, Vec y) {
-    PetscSolver* self = nullptr;
-    PetscCall(MatShellGetContext(S, &self));
-    PetscCall(PetscLogEventBegin(self->split_event_, S, x, y, 0));
-    PetscCall(VecPointwiseMult(self->z_, x, self->free_));
-    PetscCall(MatMult(self->G_, self->z_, self->theta_));
+  static PetscErrorCode split_product(PetscSolver* self, Vec v, Vec y) {
+    PetscCall(MatMult(self->G_, v, self->theta_));
     if (self->theta_to_ghost_) {
       PetscCall(VecScatterBegin(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
-      PetscCall(VecScatterBegin(self->z_to_ghost_, self->z_, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      PetscCall(VecScatterBegin(self->z_to_ghost_, v, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
       Mat Ld = nullptr, Lo = nullptr;
       PetscCall(MatMPIBAIJGetSeqBAIJ(self->L_, &Ld, &Lo, nullptr));
-      PetscCall(own_block_mult(self, Ld, self->z_, y));
-      PetscCall(VecScatterEnd(self->z_to_ghost_, self->z_, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
+      PetscCall(own_block_mult(self, Ld, v, y));
+      PetscCall(VecScatterEnd(self->z_to_ghost_, v, self->z_ghost_, INSERT_VALUES, SCATTER_FORWARD));
       PetscCall(VecGetLocalVector(y, self->y_local_));
       PetscCall(MatMultAdd(Lo, self->z_ghost_, self->y_local_, self->y_local_));
       PetscCall(VecScatterEnd(self->theta_to_ghost_, self->theta_, self->theta_ghost_, INSERT_VALUES, SCATTER_FORWARD));
@@ -904,13 +951,9 @@ class PetscSolver final : public SystemSolver {
       PetscCall(VecRestoreLocalVector(y, self->y_local_));
       PetscCall(VecRestoreLocalVectorRead(self->theta_, self->theta_local_));
     } else {
-      PetscCall(own_block_mult(self, self->L_, self->z_, y));
+      PetscCall(own_block_mult(self, self->L_, v, y));
       PetscCall(MatMultAdd(self->H_, self->theta_, y, y));
     }
-    PetscCall(VecPointwiseMult(y, y, self->free_));
-    PetscCall(VecPointwiseMult(self->z_, x, self->dscale_));
-    PetscCall(VecAXPY(y, 1.0, self->z_));
-    PetscCall(PetscLogEventEnd(self->split_event_, S, x, y, 0));
     return 0;
   }
 
@@ -985,7 +1028,7 @@ class PetscSolver final : public SystemSolver {
 
   void release_split() {
     for (Mat* X : {&S_, &L_, &G_, &H_}) if (*X) MatDestroy(X);
-    for (Vec* v : {&z_, &theta_, &free_, &dscale_, &theta_ghost_, &theta_local_, &y_local_, &diag_, &z_ghost_}) if (*v) VecDestroy(v);
+    for (Vec* v : {&z_, &theta_, &free_, &dscale_, &theta_ghost_, &theta_local_, &y_local_, &diag_, &z_ghost_, &f_}) if (*v) VecDestroy(v);
     if (theta_to_ghost_) VecScatterDestroy(&theta_to_ghost_);
     if (z_to_ghost_) VecScatterDestroy(&z_to_ghost_);
   }
@@ -1179,6 +1222,9 @@ class PetscSolver final : public SystemSolver {
     check_(KSPGetPC(ksp_, &pc), "KSPGetPC");
     check_(PCSetUp(pc), "PCSetUp");  // the preconditioner's setup, timed apart from the iterations
     finest_level_on_current_operator(pc);
+    // A coupled operator's hierarchy serves the break events' re-solves: its finest restriction
+    // is worth a matrix of its own.
+    if (!reuse && pc_has_pd_rows_) explicit_restriction(pc);
     const double setup = seconds_since(t);
     if (!reuse) {
       ++setups_;

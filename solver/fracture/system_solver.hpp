@@ -79,6 +79,14 @@ class SystemSolver {
   virtual std::optional<std::vector<Error>> solve(const OwnedRows& K, const std::vector<double>& value_of_dof,
                                                   const std::vector<double>& coords, std::vector<double>& u, double fraction,
                                                   SolveCounters& c, LastSolve& last) = 0;
+  /// out = K u on this rank's rows (u whole, the prescribed values included) from the backend's
+  /// own copy of the rows of the last solve, where it holds one that is cheaper to apply than the
+  /// rows (false: the caller multiplies; collective, and every rank answers the same).
+  virtual bool owned_product(const std::vector<double>& u, std::vector<double>& out) {
+    (void)u;
+    (void)out;
+    return false;
+  }
   /// Every rank's `mine` (its owned dofs' values, in rank order) as one vector of `total`, on every rank.
   virtual std::vector<double> all_gather(const std::vector<double>& mine, std::size_t total) = 0;
   /// Every rank's `mine` (any length) joined in rank order, on every rank: a field of the owned

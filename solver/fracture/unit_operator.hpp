@@ -472,13 +472,17 @@ std::optional<std::vector<Error>> UnitOperator<Model, Block>::solve_system(const
   std::vector<double> x = u;  // the last solution (or the other typing's) as the warm start
   if (auto e = system_->solve(rows_, value_of_dof_, coords, x, fraction, c, last)) return e;
   u = std::move(x);
-  // F = K u on the owned rows, gathered: the reactions from the unconstrained operator.
+  // F = K u on the owned rows, gathered: the reactions from the unconstrained operator (the
+  // backend's split copy of the rows when it has one: L + H G reads 27 M entries on the full
+  // Brokenshire model's larger rank where the rows hold 54.6 M).
   std::vector<double> mine(rows_.rows(), 0.0);
-  for (std::size_t i = 0; i < rows_.rows(); ++i) {
-    double f = 0.0;
-    for (int k = rows_.ptr[i]; k < rows_.ptr[i + 1]; ++k)
-      f += rows_.vals[static_cast<std::size_t>(k)] * u[static_cast<std::size_t>(rows_.cols[static_cast<std::size_t>(k)])];
-    mine[i] = f;
+  if (!system_->owned_product(u, mine)) {
+    for (std::size_t i = 0; i < rows_.rows(); ++i) {
+      double f = 0.0;
+      for (int k = rows_.ptr[i]; k < rows_.ptr[i + 1]; ++k)
+        f += rows_.vals[static_cast<std::size_t>(k)] * u[static_cast<std::size_t>(rows_.cols[static_cast<std::size_t>(k)])];
+      mine[i] = f;
+    }
   }
   F = system_->all_gather(mine, ndofs);
   return std::nullopt;

@@ -70,6 +70,9 @@ TEST(PetscBackend, TheCoupledOperatorGetsItsOwnHierarchyWithAGraphThreshold) {
   // Scheme 1: the cold FEM hierarchy, then the coupled one at the seed (no other rebuild here).
   EXPECT_EQ(nc.at("pc_setups").get<int>(), 2) << nc.dump();
   EXPECT_EQ(nc.at("pc_rebuilds").get<int>(), 1) << nc.dump();
+  // The coupled hierarchy, which the break events' re-solves reuse, restricts with a stored P^T;
+  // the FEM one, which serves the cold solve alone, with P's transpose product.
+  EXPECT_EQ(nc.at("explicit_restrictions").get<int>(), 1) << nc.dump();
   const int its_coupled = coupled.extra.at("solver").at("iterations").get<int>();
   const int its_plain = plain.extra.at("solver").at("iterations").get<int>();
   EXPECT_LT(its_coupled, its_plain * 3 / 4) << its_coupled << " against " << its_plain;
@@ -153,6 +156,9 @@ TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
       EXPECT_GT(nb.at("split_repeated_rows").get<long long>(), 0) << nb.dump();
       EXPECT_GT(nb.at("split_diagonal_updates").get<long long>(), 0) << nb.dump();
       EXPECT_EQ(nb.at("deferred_row_flushes").get<int>(), 0) << nb.dump();
+      // The reactions F = K u of the solves on the split operator came from it (against the AIJ
+      // run's, from the rows, above).
+      EXPECT_GE(nb.at("split_reactions").get<long long>(), copy_solves) << nb.dump();
     }
   }
 }
