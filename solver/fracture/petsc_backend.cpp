@@ -412,6 +412,7 @@ class PetscSolver final : public SystemSolver {
             {"split_theta_ghosts", split_theta_ghosts_},
             {"split_repeated_rows", repeated_rows_},
             {"split_row_kinds", row_kinds_},
+            {"split_repeated_rows_last", repeated_rows_now_},
             {"block_operator_builds", block_builds_},
             {"block_operator_s", block_build_s_},
             {"block_operator_solves", block_operator_solves_},
@@ -486,7 +487,8 @@ class PetscSolver final : public SystemSolver {
   RepeatedBlockRows repeated_;
   Vec z_ghost_ = nullptr;
   VecScatter z_to_ghost_ = nullptr;
-  long long repeated_rows_ = 0, row_kinds_ = 0;
+  long long repeated_rows_ = 0, row_kinds_ = 0;  // at the split's build
+  long long repeated_rows_now_ = 0;  // after the last change in place
   long long split_theta_ghosts_ = 0;
   PetscLogEvent split_event_ = 0;  // -log_view's "SplitMult": split_mult
   int split_builds_ = 0;
@@ -871,6 +873,7 @@ class PetscSolver final : public SystemSolver {
     long long counts[2] = {static_cast<long long>(repeated_.shared_rows()), static_cast<long long>(repeated_.rows())};
     MPI_Allreduce(MPI_IN_PLACE, counts, 2, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);
     repeated_rows_ = counts[0];
+    repeated_rows_now_ = counts[0];
     long long kinds = static_cast<long long>(repeated_.kinds());
     MPI_Allreduce(MPI_IN_PLACE, &kinds, 1, MPI_LONG_LONG, MPI_MAX, PETSC_COMM_WORLD);
     row_kinds_ = kinds;
@@ -886,6 +889,24 @@ class PetscSolver final : public SystemSolver {
     check_(VecCreateSeq(PETSC_COMM_SELF, static_cast<PetscInt>(idx.size()), &z_ghost_), "VecCreateSeq");
     check_(VecScatterCreate(x_, from, z_ghost_, nullptr, &z_to_ghost_), "VecScatterCreate");
     check_(ISDestroy(&from), "ISDestroy");
+  }
+
+  /// The changed nodes' rows of L's owned block against their kinds (a changed row leaves its
+  /// kind); the rows still read from a kind, over the ranks (collective).
+  void recheck_repeated_rows(const std::vector<std::size_t>& changed) {
+    const LocalBlocks b = l_blocks();
+    PetscInt mb = 0;
+    const PetscInt *ia = nullptr, *ja = nullptr;
+    PetscBool done = PETSC_FALSE;
+    check_(MatGetRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatGetRowIJ");
+    PetscScalar* a = nullptr;
+    check_(MatSeqBAIJGetArray(b.own, &a), "MatSeqBAIJGetArray");
+    for (std::size_t i : changed) repeated_.recheck(static_cast<int>(i), ia, ja, a);
+    check_(MatSeqBAIJRestoreArray(b.own, &a), "MatSeqBAIJRestoreArray");
+    check_(MatRestoreRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatRestoreRowIJ");
+    long long shared = static_cast<long long>(repeated_.shared_rows());
+    MPI_Allreduce(MPI_IN_PLACE, &shared, 1, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);
+    repeated_rows_now_ = shared;
   }
 
   /// y (this rank's rows) = L's owned block times z's owned values, from the repeated rows.
@@ -999,7 +1020,6 @@ class PetscSolver final : public SystemSolver {
       check_(MatSetValues(X, 1, &row, len, c.data(), vals.data() + b, INSERT_VALUES), "MatSetValues");
     };
     for (std::size_t i : sp.changed_nodes) {
-      repeated_.forget(static_cast<int>(i));
       for (std::size_t r = 0; r < d; ++r) {
         const auto row = static_cast<PetscInt>(first_dof_ + d * i + r);
         put(L_, row, sp.l_ptr, sp.l_cols, sp.l_vals, d * i + r);
@@ -1011,6 +1031,7 @@ class PetscSolver final : public SystemSolver {
       check_(MatAssemblyBegin(X, MAT_FINAL_ASSEMBLY), "MatAssemblyBegin");
       check_(MatAssemblyEnd(X, MAT_FINAL_ASSEMBLY), "MatAssemblyEnd");
     }
+    recheck_repeated_rows(sp.changed_nodes);
     ++split_updates_;
   }
 

@@ -126,6 +126,18 @@ void RepeatedBlockRows::forget(int i) {
   k = -1;
 }
 
+void RepeatedBlockRows::recheck(int i, const int* ia, const int* ja, const double* a) {
+  const int k = kind_[static_cast<std::size_t>(i)];
+  if (k < 0) return;
+  const int n = start_[static_cast<std::size_t>(k) + 1] - start_[static_cast<std::size_t>(k)];
+  bool same = ia[i + 1] - ia[i] == n;
+  for (int t = 0; same && t < n; ++t) same = ja[ia[i] + t] - (first_column_ + i) == offset_[static_cast<std::size_t>(start_[static_cast<std::size_t>(k)] + t)];
+  if (same)
+    same = std::memcmp(a + 9 * static_cast<std::ptrdiff_t>(ia[i]), value_.data() + 9 * static_cast<std::ptrdiff_t>(start_[static_cast<std::size_t>(k)]),
+                       9 * static_cast<std::size_t>(n) * sizeof(double)) == 0;
+  if (!same) forget(i);
+}
+
 void RepeatedBlockRows::multiply(const int* ia, const int* ja, const double* a, const double* x, double* y) const {
   multiply_rows(static_cast<int>(kind_.size()), first_column_, kind_.data(), start_.data(), offset_.data(), value_.data(), ia, ja, a, x, y);
 }

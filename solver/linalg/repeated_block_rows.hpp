@@ -22,6 +22,9 @@ class RepeatedBlockRows {
   void build(int m, int first_column, int columns, const int* ia, const int* ja, const double* a);
   /// Row i's values may change: it is read from the CSR from now on.
   void forget(int i);
+  /// Row i was written over: it keeps its kind if the CSR row still holds the kind's numbers
+  /// (a break rewrites the rows around it, most with the same values), else it is forgotten.
+  void recheck(int i, const int* ia, const int* ja, const double* a);
   /// y[0 .. 3m) = A x, x indexed by the CSR's block columns (3 values each).
   void multiply(const int* ia, const int* ja, const double* a, const double* x, double* y) const;
   std::size_t rows() const { return kind_.size(); }

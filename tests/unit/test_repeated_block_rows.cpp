@@ -107,3 +107,21 @@ TEST(RepeatedBlockRows, RowsReachingPastTheColumnsStayOutOfTheKinds) {
         for (int col = 0; col < 3; ++col) ref[3 * i + r] += c.a[9 * t + 3 * col + r] * x[3 * c.ja[t] + col];
   for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
 }
+
+TEST(RepeatedBlockRows, ARecheckedRowKeepsItsKindOnlyWithTheSameNumbers) {
+  Chain c = chain(20, {});
+  ccmpd::RepeatedBlockRows rep;
+  rep.build(c.n, 0, c.n, c.ia.data(), c.ja.data(), c.a.data());
+  // Rows 4 and 5 are written over, row 5 with new values (a broken bond's block as zeros).
+  for (int t = c.ia[5]; t < c.ia[6]; ++t)
+    if (c.ja[t] == 6)
+      for (int e = 0; e < 9; ++e) c.a[9 * t + e] = 0.0;
+  rep.recheck(4, c.ia.data(), c.ja.data(), c.a.data());
+  rep.recheck(5, c.ia.data(), c.ja.data(), c.a.data());
+  EXPECT_EQ(rep.shared_rows(), 17u);
+  const auto x = random_vector(3 * 20, 4);
+  std::vector<double> y(3 * 20, 0.0);
+  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
+  const auto ref = plain_product(c, x);
+  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+}

@@ -154,6 +154,10 @@ TEST(PetscBackend, TheKrylovProductsRunOnABlockCopyOfTheMatrix) {
       // rows); the changed rows' diagonals reach the smoother's Jacobi, and A, which only a new
       // hierarchy reads, takes the changed rows when one is built (none here: the same iterations).
       EXPECT_GT(nb.at("split_repeated_rows").get<long long>(), 0) << nb.dump();
+      // A break's rewritten rows keep their kind unless their numbers changed (most of them here).
+      const auto built = nb.at("split_repeated_rows").get<long long>(), last = nb.at("split_repeated_rows_last").get<long long>();
+      EXPECT_LT(last, built) << nb.dump();
+      EXPECT_GT(last, built * 9 / 10) << nb.dump();
       EXPECT_GT(nb.at("split_diagonal_updates").get<long long>(), 0) << nb.dump();
       EXPECT_EQ(nb.at("deferred_row_flushes").get<int>(), 0) << nb.dump();
       // The reactions F = K u of the solves on the split operator came from it (against the AIJ
