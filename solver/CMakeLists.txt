@@ -6,7 +6,7 @@
 #   io        the result file (HDF5 + XDMF sidecar) and its CSV exports
 #   models    2D and 3D state-based PD coupled to FEM (K, rows, reactions from the laws), PDDO
 #   spec      the spec parser (JSON Schema + semantic rules, scenes through a registry), Result
-#   linalg    UMFPACK LU, Woodbury row updates, constraints, block rows
+#   linalg    UMFPACK LU, Woodbury row updates, constraints, block rows, repeated block rows
 #   laws      bond and element laws, the coupling rule (header-only, pure functions)
 #   mesh      uniform grids, graded hex meshes, partial areas
 #   core      errors, progress, timing, expressions, numerics blocks, JSON Pointer tokens, atomic file writes
