@@ -857,19 +857,27 @@ class PetscSolver final : public SystemSolver {
     return b;
   }
 
+  /// f(block rows, ia, ja, values) on a SeqBAIJ matrix's own arrays (block CSR, no copy).
+  template <class F>
+  void with_block_csr(Mat X, F f) {
+    PetscInt mb = 0;
+    const PetscInt *ia = nullptr, *ja = nullptr;
+    PetscBool done = PETSC_FALSE;
+    check_(MatGetRowIJ(X, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatGetRowIJ");
+    PetscScalar* a = nullptr;
+    check_(MatSeqBAIJGetArray(X, &a), "MatSeqBAIJGetArray");
+    f(mb, ia, ja, a);
+    check_(MatSeqBAIJRestoreArray(X, &a), "MatSeqBAIJRestoreArray");
+    check_(MatRestoreRowIJ(X, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatRestoreRowIJ");
+  }
+
   /// The repeated rows of L's owned block (repeated_block_rows.hpp) and, on several ranks, the
   /// scatter of its off-rank columns' values (L's products run in split_mult, not MatMult).
   void build_repeated_rows() {
     const LocalBlocks b = l_blocks();
-    PetscInt mb = 0;
-    const PetscInt *ia = nullptr, *ja = nullptr;
-    PetscBool done = PETSC_FALSE;
-    check_(MatGetRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatGetRowIJ");
-    PetscScalar* a = nullptr;
-    check_(MatSeqBAIJGetArray(b.own, &a), "MatSeqBAIJGetArray");
-    repeated_.build(static_cast<int>(mb), 0, static_cast<int>(mb), ia, ja, a);
-    check_(MatSeqBAIJRestoreArray(b.own, &a), "MatSeqBAIJRestoreArray");
-    check_(MatRestoreRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatRestoreRowIJ");
+    with_block_csr(b.own, [&](PetscInt mb, const PetscInt* ia, const PetscInt* ja, const PetscScalar* a) {
+      repeated_.build(static_cast<int>(mb), 0, static_cast<int>(mb), ia, ja, a);
+    });
     long long counts[2] = {static_cast<long long>(repeated_.shared_rows()), static_cast<long long>(repeated_.rows())};
     MPI_Allreduce(MPI_IN_PLACE, counts, 2, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);
     repeated_rows_ = counts[0];
@@ -894,16 +902,9 @@ class PetscSolver final : public SystemSolver {
   /// The changed nodes' rows of L's owned block against their kinds (a changed row leaves its
   /// kind); the rows still read from a kind, over the ranks (collective).
   void recheck_repeated_rows(const std::vector<std::size_t>& changed) {
-    const LocalBlocks b = l_blocks();
-    PetscInt mb = 0;
-    const PetscInt *ia = nullptr, *ja = nullptr;
-    PetscBool done = PETSC_FALSE;
-    check_(MatGetRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatGetRowIJ");
-    PetscScalar* a = nullptr;
-    check_(MatSeqBAIJGetArray(b.own, &a), "MatSeqBAIJGetArray");
-    for (std::size_t i : changed) repeated_.recheck(static_cast<int>(i), ia, ja, a);
-    check_(MatSeqBAIJRestoreArray(b.own, &a), "MatSeqBAIJRestoreArray");
-    check_(MatRestoreRowIJ(b.own, 0, PETSC_FALSE, PETSC_TRUE, &mb, &ia, &ja, &done), "MatRestoreRowIJ");
+    with_block_csr(l_blocks().own, [&](PetscInt, const PetscInt* ia, const PetscInt* ja, const PetscScalar* a) {
+      for (std::size_t i : changed) repeated_.recheck(static_cast<int>(i), ia, ja, a);
+    });
     long long shared = static_cast<long long>(repeated_.shared_rows());
     MPI_Allreduce(MPI_IN_PLACE, &shared, 1, MPI_LONG_LONG, MPI_SUM, PETSC_COMM_WORLD);
     repeated_rows_now_ = shared;

@@ -51,6 +51,15 @@ std::vector<double> random_vector(std::size_t n, unsigned seed) {
   return x;
 }
 
+/// rep's product against the plain one, for a random x of `columns` block columns.
+void expect_plain_product(const ccmpd::RepeatedBlockRows& rep, const Chain& c, int columns, unsigned seed) {
+  const auto x = random_vector(3 * static_cast<std::size_t>(columns), seed);
+  std::vector<double> y(3 * static_cast<std::size_t>(c.n), 0.0);
+  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
+  const auto ref = plain_product(c, x);
+  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+}
+
 }  // namespace
 
 TEST(RepeatedBlockRows, SharedRowsGiveThePlainProduct) {
@@ -61,11 +70,7 @@ TEST(RepeatedBlockRows, SharedRowsGiveThePlainProduct) {
   // rows 7 and 30 hold values of their own: 4 rows read from the CSR.
   EXPECT_EQ(rep.kinds(), 1u);
   EXPECT_EQ(rep.shared_rows(), 46u);
-  const auto x = random_vector(3 * 50, 1);
-  std::vector<double> y(3 * 50, 0.0);
-  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
-  const auto ref = plain_product(c, x);
-  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+  expect_plain_product(rep, c, 50, 1);
 }
 
 TEST(RepeatedBlockRows, AForgottenRowIsReadFromTheCsrWithItsNewValues) {
@@ -84,8 +89,7 @@ TEST(RepeatedBlockRows, AForgottenRowIsReadFromTheCsrWithItsNewValues) {
   EXPECT_GT(std::fabs(y[27] - ref[27]), 1e-3);
   rep.forget(9);
   EXPECT_EQ(rep.shared_rows(), 17u);
-  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
-  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+  expect_plain_product(rep, c, 20, 2);
 }
 
 TEST(RepeatedBlockRows, RowsReachingPastTheColumnsStayOutOfTheKinds) {
@@ -97,15 +101,7 @@ TEST(RepeatedBlockRows, RowsReachingPastTheColumnsStayOutOfTheKinds) {
   rep.build(c.n, 5, 15, c.ia.data(), c.ja.data(), c.a.data());
   // Rows 1 .. 8 share a kind (row 9 reaches column 15, row 10 column 16, row 11 is an end row).
   EXPECT_EQ(rep.shared_rows(), 8u);
-  const auto x = random_vector(3 * 17, 3);
-  std::vector<double> y(3 * 12, 0.0);
-  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
-  std::vector<double> ref(3 * 12, 0.0);
-  for (int i = 0; i < c.n; ++i)
-    for (int t = c.ia[i]; t < c.ia[i + 1]; ++t)
-      for (int r = 0; r < 3; ++r)
-        for (int col = 0; col < 3; ++col) ref[3 * i + r] += c.a[9 * t + 3 * col + r] * x[3 * c.ja[t] + col];
-  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+  expect_plain_product(rep, c, 17, 3);
 }
 
 TEST(RepeatedBlockRows, ARecheckedRowKeepsItsKindOnlyWithTheSameNumbers) {
@@ -119,9 +115,5 @@ TEST(RepeatedBlockRows, ARecheckedRowKeepsItsKindOnlyWithTheSameNumbers) {
   rep.recheck(4, c.ia.data(), c.ja.data(), c.a.data());
   rep.recheck(5, c.ia.data(), c.ja.data(), c.a.data());
   EXPECT_EQ(rep.shared_rows(), 17u);
-  const auto x = random_vector(3 * 20, 4);
-  std::vector<double> y(3 * 20, 0.0);
-  rep.multiply(c.ia.data(), c.ja.data(), c.a.data(), x.data(), y.data());
-  const auto ref = plain_product(c, x);
-  for (std::size_t k = 0; k < y.size(); ++k) EXPECT_NEAR(y[k], ref[k], 1e-13 * (1.0 + std::fabs(ref[k]))) << k;
+  expect_plain_product(rep, c, 20, 4);
 }
