@@ -472,8 +472,8 @@ class PetscSolver final : public SystemSolver {
   // The system's diagonal (the split operator's MATOP_GET_DIAGONAL), kept with the rows.
   Vec diag_ = nullptr;
   Vec f_ = nullptr;  // owned_product's K u
-  long long split_reactions_ = 0;
-  int explicit_restrictions_ = 0;  // hierarchies given their finest restriction as a matrix  // F = K u from the split operator (owned_product)
+  long long split_reactions_ = 0;  // F = K u from the split operator (owned_product)
+  int explicit_restrictions_ = 0;  // hierarchies given their finest restriction as a matrix
   // Rows of rows_ that A does not hold yet (written while S_ ran the iterations): flush_stale_rows.
   std::vector<std::size_t> stale_rows_;
   std::vector<char> stale_;
